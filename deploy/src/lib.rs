@@ -1,0 +1,2 @@
+//! The user-facing `resmon` command: the supervisor, launch files, the embedded scenarios, the
+//! offline studies and the benchmarks.

@@ -1,0 +1,2 @@
+//! The world: the quadrotor swarm, the ground robots' unicycle bodies, the simulated sensors
+//! with their failure schedule, and the tracking system.
