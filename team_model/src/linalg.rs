@@ -1,0 +1,110 @@
+//! Small dense linear-algebra helpers shared by the core (nalgebra underneath).
+
+use nalgebra::DMatrix;
+
+/// Relative tolerance for numerical rank decisions: a singular value counts when it exceeds
+/// `RANK_TOLERANCE * σ_max`. The matrices here are O(1)-scaled (see `observability`), so 1e-9
+/// separates structural zeros (≈1e-15) from genuine directions (≥1e-6 in every catalogue we ship).
+pub const RANK_TOLERANCE: f64 = 1e-9;
+
+/// Numerical rank with the crate's relative tolerance.
+pub fn numerical_rank(m: &DMatrix<f64>) -> usize {
+    if m.nrows() == 0 || m.ncols() == 0 {
+        return 0;
+    }
+    let sv = m.clone().svd(false, false).singular_values;
+    let max = sv.iter().cloned().fold(0.0, f64::max);
+    if max == 0.0 || !max.is_finite() {
+        return 0;
+    }
+    sv.iter().filter(|&&s| s > RANK_TOLERANCE * max).count()
+}
+
+/// Smallest eigenvalue of a symmetric matrix (NaN for an empty matrix).
+pub fn lambda_min(m: &DMatrix<f64>) -> f64 {
+    symmetric_eigenvalues(m).iter().cloned().fold(f64::NAN, f64::min)
+}
+
+/// Largest eigenvalue of a symmetric matrix (NaN for an empty matrix).
+pub fn lambda_max(m: &DMatrix<f64>) -> f64 {
+    symmetric_eigenvalues(m).iter().cloned().fold(f64::NAN, f64::max)
+}
+
+/// Eigenvalues of a symmetric matrix, ascending.
+pub fn symmetric_eigenvalues(m: &DMatrix<f64>) -> Vec<f64> {
+    let sym = (m + m.transpose()) * 0.5;
+    let mut ev: Vec<f64> = sym.symmetric_eigenvalues().iter().cloned().collect();
+    ev.sort_by(|a, b| a.total_cmp(b));
+    ev
+}
+
+/// trace(M⁻¹) of a symmetric positive-definite matrix, via Cholesky (trace(M⁻¹) = ‖L⁻¹‖²_F);
+/// `None` when M is not numerically positive definite.
+pub fn trace_of_inverse(m: &DMatrix<f64>) -> Option<f64> {
+    let sym = (m + m.transpose()) * 0.5;
+    let chol = sym.cholesky()?;
+    let n = m.nrows();
+    let l_inv = chol.l().solve_lower_triangular(&DMatrix::identity(n, n))?;
+    let t = l_inv.norm_squared();
+    t.is_finite().then_some(t)
+}
+
+/// Kronecker product `I_k ⊗ row` as a k × (k·len) matrix.
+pub fn identity_kron_row(k: usize, row: &[f64]) -> DMatrix<f64> {
+    let w = row.len();
+    let mut m = DMatrix::zeros(k, k * w);
+    for i in 0..k {
+        for (c, &v) in row.iter().enumerate() {
+            m[(i, i * w + c)] = v;
+        }
+    }
+    m
+}
+
+/// Stacks matrices with the same column count vertically.
+pub fn stack_rows(blocks: &[&DMatrix<f64>], ncols: usize) -> DMatrix<f64> {
+    let rows: usize = blocks.iter().map(|b| b.nrows()).sum();
+    let mut out = DMatrix::zeros(rows, ncols);
+    let mut r = 0;
+    for b in blocks {
+        out.view_mut((r, 0), (b.nrows(), ncols)).copy_from(*b);
+        r += b.nrows();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trace_of_inverse_matches_explicit_inverse() {
+        let m = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
+        let direct = m.clone().try_inverse().unwrap().trace();
+        let t = trace_of_inverse(&m).unwrap();
+        assert!((t - direct).abs() <= 1e-12 * direct);
+    }
+
+    #[test]
+    fn singular_matrix_has_no_trace_of_inverse() {
+        let m = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        assert!(trace_of_inverse(&m).is_none());
+        assert_eq!(numerical_rank(&m), 1);
+    }
+
+    #[test]
+    fn kron_row_layout() {
+        let m = identity_kron_row(2, &[1.0, 0.5, 0.0]);
+        assert_eq!(m.shape(), (2, 6));
+        assert_eq!(m[(1, 3)], 1.0);
+        assert_eq!(m[(1, 4)], 0.5);
+        assert_eq!(m[(0, 3)], 0.0);
+    }
+
+    #[test]
+    fn eigen_extremes() {
+        let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![3.0, -1.0, 2.0]));
+        assert_eq!(lambda_min(&m), -1.0);
+        assert_eq!(lambda_max(&m), 3.0);
+    }
+}
