@@ -1,1 +1,35 @@
-fn main() {}
+//! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
+
+use clap::{Parser, Subcommand};
+use deploy::cmd_model;
+use std::process::ExitCode;
+
+#[derive(Debug, Parser)]
+#[command(name = "resmon", version, about = "Resilient monitoring in heterogeneous multi-robot teams")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the team model of a scenario: sensor Gramians, observable sensor sets, one-hop observability.
+    Model(cmd_model::ModelArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result: Result<String, Box<dyn std::error::Error>> = match &cli.command {
+        Command::Model(args) => cmd_model::run(args).map_err(Into::into),
+    };
+    match result {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
