@@ -1,2 +1,5 @@
 //! The user-facing `resmon` command: the supervisor, launch files, the embedded scenarios, the
 //! offline studies and the benchmarks.
+
+pub mod cmd_model;
+pub mod scenarios;
