@@ -1,2 +1,4 @@
 //! The world: the quadrotor swarm, the ground robots' unicycle bodies, the simulated sensors
 //! with their failure schedule, and the tracking system.
+
+pub mod world;
