@@ -4,3 +4,43 @@
 //! Payloads are `#[repr(C)]`, `ZeroCopySend`, fixed capacity, and carry a versioned type name so
 //! that an incompatible binary is refused rather than misread. Each type has a validation
 //! function; receivers drop and count invalid messages instead of panicking.
+//!
+//! Layout: [`messages`] (payloads), [`validate`] (semantic checks, [`EpochGuard`]), [`services`]
+//! (names, QoS, config), [`transport`] ([`Outbox`]/[`Inbox`], node creation, cleanup).
+
+pub mod messages;
+pub mod services;
+pub mod transport;
+pub mod validate;
+
+#[cfg(test)]
+mod validate_tests;
+
+/// Most robots in a team (robot masks are `u128`).
+pub const MAX_ROBOTS: usize = 128;
+/// Most sensor types (a robot's sensor set is a `u32` mask, bit k = sensor k+1 in user terms).
+pub const MAX_SENSORS: usize = 32;
+/// Largest process state dimension.
+pub const MAX_STATE: usize = 64;
+/// Most measurement rows one robot produces per tick.
+pub const MAX_ROWS_PER_ROBOT: usize = 64;
+/// Wire protocol version; part of every payload type name (`resmon::v1::…`).
+pub const PROTOCOL_VERSION: u32 = 1;
+
+pub use messages::{
+    AgentStatus, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RobotReadings,
+    SharedMeasurement, VelocityCommand, Verdict, WorldTick, WorldTruth,
+};
+pub use services::{
+    Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PrefixError, PubSubQos,
+    ServiceNames, event_qos, iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
+    validate_run_prefix,
+};
+pub use transport::{
+    CleanupReport, EventService, Inbox, InboxStats, IpcError, Outbox, PubSubService,
+    cleanup_stale_resources, create_node, open_event, open_publish_subscribe,
+};
+pub use validate::{
+    ContextError, EpochGuard, InvalidMessage, StaleEpoch, Validate, ValidationContext,
+    validate_adjacency,
+};

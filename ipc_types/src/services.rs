@@ -1,0 +1,319 @@
+//! Service naming, per-service QoS sized for the team, and the iceoryx2 configuration of a run.
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{FileName, SemanticString, ServiceName};
+
+use crate::MAX_ROBOTS;
+use crate::messages::{
+    AgentStatus, DesiredGraph, FaultAck, FaultReport, SharedMeasurement, VelocityCommand,
+    WorldTick, WorldTruth,
+};
+use crate::validate::Validate;
+
+/// Longest accepted run prefix.
+pub const MAX_RUN_PREFIX_LEN: usize = 48;
+
+/// Every publish/subscribe service of resmon; each has a paired event service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Channel {
+    /// [`WorldTick`]: process_sim -> everyone.
+    WorldTick,
+    /// [`WorldTruth`]: process_sim -> recorder/summary.
+    WorldTruth,
+    /// [`VelocityCommand`]: agents -> world.
+    AgentCommand,
+    /// [`SharedMeasurement`]: agents -> agents.
+    AgentMeasurement,
+    /// [`AgentStatus`]: agents -> everyone.
+    AgentStatus,
+    /// [`FaultReport`]: agents -> base.
+    FaultReport,
+    /// [`FaultAck`]: base -> agents.
+    FaultAck,
+    /// [`DesiredGraph`]: base -> everyone.
+    DesiredGraph,
+}
+
+impl Channel {
+    /// All channels.
+    pub const ALL: [Channel; 8] = [
+        Channel::WorldTick,
+        Channel::WorldTruth,
+        Channel::AgentCommand,
+        Channel::AgentMeasurement,
+        Channel::AgentStatus,
+        Channel::FaultReport,
+        Channel::FaultAck,
+        Channel::DesiredGraph,
+    ];
+
+    /// Path below the run, e.g. `world/tick`.
+    pub const fn path(self) -> &'static str {
+        match self {
+            Channel::WorldTick => "world/tick",
+            Channel::WorldTruth => "world/truth",
+            Channel::AgentCommand => "agent/command",
+            Channel::AgentMeasurement => "agent/measurement",
+            Channel::AgentStatus => "agent/status",
+            Channel::FaultReport => "base/fault_report",
+            Channel::FaultAck => "base/fault_ack",
+            Channel::DesiredGraph => "base/desired_graph",
+        }
+    }
+
+    const fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A wire message and the one channel that carries it.
+pub trait Message:
+    iceoryx2::prelude::ZeroCopySend + Validate + Copy + core::fmt::Debug + 'static
+{
+    /// The channel carrying this type.
+    const CHANNEL: Channel;
+}
+
+macro_rules! message_channel {
+    ($($ty:ident => $channel:ident),+ $(,)?) => {
+        $(impl Message for $ty { const CHANNEL: Channel = Channel::$channel; })+
+    };
+}
+
+message_channel!(
+    WorldTick => WorldTick,
+    WorldTruth => WorldTruth,
+    VelocityCommand => AgentCommand,
+    SharedMeasurement => AgentMeasurement,
+    AgentStatus => AgentStatus,
+    FaultReport => FaultReport,
+    FaultAck => FaultAck,
+    DesiredGraph => DesiredGraph,
+);
+
+/// A run prefix that cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PrefixError {
+    /// Empty prefix.
+    #[error("run prefix is empty")]
+    Empty,
+    /// Too long.
+    #[error(
+        "run prefix {prefix:?} is {len} characters long; at most {MAX_RUN_PREFIX_LEN} are allowed"
+    )]
+    TooLong { prefix: String, len: usize },
+    /// Contains a character outside `[A-Za-z0-9_-]`.
+    #[error(
+        "run prefix {prefix:?} contains {found:?}; only A-Z, a-z, 0-9, '_' and '-' are allowed"
+    )]
+    InvalidCharacter { prefix: String, found: char },
+}
+
+/// Checks that `prefix` is non-empty, at most [`MAX_RUN_PREFIX_LEN`] long and only `[A-Za-z0-9_-]`.
+pub fn validate_run_prefix(prefix: &str) -> Result<(), PrefixError> {
+    if prefix.is_empty() {
+        return Err(PrefixError::Empty);
+    }
+    if let Some(found) = prefix
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
+    {
+        return Err(PrefixError::InvalidCharacter {
+            prefix: prefix.to_string(),
+            found,
+        });
+    }
+    if prefix.len() > MAX_RUN_PREFIX_LEN {
+        return Err(PrefixError::TooLong {
+            prefix: prefix.to_string(),
+            len: prefix.len(),
+        });
+    }
+    Ok(())
+}
+
+/// The names of every service of one run: `resmon/<prefix>/<channel path>` for publish/subscribe
+/// and the same plus `/event` for the paired event service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+    publish_subscribe: [ServiceName; 8],
+    event: [ServiceName; 8],
+}
+
+impl ServiceNames {
+    /// Names for the run `run_prefix` (see [`validate_run_prefix`]).
+    pub fn new(run_prefix: &str) -> Result<Self, PrefixError> {
+        validate_run_prefix(run_prefix)?;
+        let name = |suffix: &str, c: Channel| {
+            let text = format!("resmon/{run_prefix}/{}{suffix}", c.path());
+            // A validated prefix yields at most ~90 ASCII characters without reserved prefix,
+            // well within iceoryx2's 255-character service names.
+            ServiceName::new(&text).map_err(|_| PrefixError::TooLong {
+                prefix: run_prefix.into(),
+                len: text.len(),
+            })
+        };
+        let mut publish_subscribe = Vec::with_capacity(8);
+        let mut event = Vec::with_capacity(8);
+        for c in Channel::ALL {
+            publish_subscribe.push(name("", c)?);
+            event.push(name("/event", c)?);
+        }
+        let into_array = |v: Vec<ServiceName>| -> [ServiceName; 8] {
+            let mut it = v.into_iter();
+            core::array::from_fn(|_| it.next().expect("exactly one name per channel"))
+        };
+        Ok(Self {
+            prefix: run_prefix.to_string(),
+            publish_subscribe: into_array(publish_subscribe),
+            event: into_array(event),
+        })
+    }
+
+    /// The run prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Publish/subscribe service of `channel`.
+    pub fn publish_subscribe(&self, channel: Channel) -> &ServiceName {
+        &self.publish_subscribe[channel.index()]
+    }
+
+    /// Event service paired with `channel`.
+    pub fn event(&self, channel: Channel) -> &ServiceName {
+        &self.event[channel.index()]
+    }
+}
+
+/// Publish/subscribe QoS of one service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubQos {
+    /// Publishers that may exist at once.
+    pub max_publishers: usize,
+    /// Subscribers that may exist at once.
+    pub max_subscribers: usize,
+    /// Nodes (processes) that may open the service.
+    pub max_nodes: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history_size: usize,
+    /// Queue depth of each publisher→subscriber connection.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a subscriber may hold at once.
+    pub subscriber_max_borrowed_samples: usize,
+    /// Overwrite the oldest queued sample instead of blocking the publisher.
+    pub enable_safe_overflow: bool,
+}
+
+/// Event QoS of one service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EventQos {
+    /// Notifiers that may exist at once.
+    pub max_notifiers: usize,
+    /// Listeners that may exist at once.
+    pub max_listeners: usize,
+    /// Nodes (processes) that may open the service.
+    pub max_nodes: usize,
+}
+
+/// Nodes beyond the agents: sim, base, recorder, supervisor, tools, and restarted processes whose
+/// dead predecessors are not yet cleaned up.
+const EXTRA_NODES: usize = 8;
+/// Ports beyond one per robot on many-to-many services (restarts, recorder, tools).
+const EXTRA_PORTS: usize = 4;
+/// Ports of a service with a single producer or consumer role (the process plus a restarted one,
+/// plus tools).
+const FEW_PORTS: usize = 4;
+/// Ticks queued per connection. iceoryx2 keeps one queue per publisher→subscriber connection
+/// (`port/details/receiver.rs`: one ZeroCopyConnection per sender), so a lockstep tick from every
+/// robot fits in any depth ≥ 1; the depth buys tolerance for a slow reader.
+const TICK_BACKLOG: usize = 4;
+/// Fault reports/acks are rare and retried; a deeper queue absorbs bursts.
+const FAULT_BACKLOG: usize = 16;
+
+/// QoS of `channel` for a team of `robot_count` robots (clamped to 1..=MAX_ROBOTS).
+/// Every process of a run must use the same `robot_count`: on open, the values are minimum
+/// requirements on the existing service.
+pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
+    let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
+    let many = n + EXTRA_PORTS;
+    let (max_publishers, max_subscribers, history_size, buffer) = match channel {
+        Channel::WorldTick => (FEW_PORTS, many, 0, TICK_BACKLOG),
+        Channel::WorldTruth => (FEW_PORTS, FEW_PORTS, 0, TICK_BACKLOG),
+        Channel::AgentCommand => (many, many, 0, TICK_BACKLOG),
+        Channel::AgentMeasurement => (many, many, 0, TICK_BACKLOG),
+        Channel::AgentStatus => (many, many, 0, TICK_BACKLOG),
+        Channel::FaultReport => (many, many, 0, FAULT_BACKLOG),
+        Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
+        // A (re)starting process gets the graph in force at once.
+        Channel::DesiredGraph => (FEW_PORTS, many, 1, TICK_BACKLOG),
+    };
+    PubSubQos {
+        max_publishers,
+        max_subscribers,
+        max_nodes: n + EXTRA_NODES,
+        history_size,
+        subscriber_max_buffer_size: buffer,
+        subscriber_max_borrowed_samples: 2,
+        enable_safe_overflow: true,
+    }
+}
+
+/// QoS of the event service paired with `channel`: one notifier per publisher, one listener per
+/// subscriber.
+pub fn event_qos(channel: Channel, robot_count: u32) -> EventQos {
+    let q = pubsub_qos(channel, robot_count);
+    EventQos {
+        max_notifiers: q.max_publishers,
+        max_listeners: q.max_subscribers,
+        max_nodes: q.max_nodes,
+    }
+}
+
+/// The iceoryx2 file-name prefix of a run: `rsm.<prefix>.`. The terminating '.' cannot occur in
+/// a run prefix or a node id, so no run's file names are a prefix-extension of another's
+/// (with a bare `<prefix>`, run `a1`'s node `234` would look like run `a`'s node `1234`).
+pub fn iceoryx2_file_prefix(run_prefix: &str) -> Result<String, PrefixError> {
+    validate_run_prefix(run_prefix)?;
+    Ok(format!("rsm.{run_prefix}."))
+}
+
+/// A team size outside 1..=MAX_ROBOTS.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    /// Invalid prefix.
+    #[error(transparent)]
+    Prefix(#[from] PrefixError),
+    /// Invalid team size.
+    #[error("robot_count = {0} must be in 1..={MAX_ROBOTS}")]
+    RobotCount(u32),
+    /// iceoryx2 refused the file-name prefix.
+    #[error("iceoryx2 refuses {0:?} as global.prefix")]
+    FilePrefix(String),
+}
+
+/// The iceoryx2 configuration of a run: `global.prefix` isolates it (two configs with different
+/// run prefixes never see each other's nodes or services) and the default QoS fits the team.
+/// All processes of a run must use the same config.
+pub fn iceoryx2_config(run_prefix: &str, robot_count: u32) -> Result<Config, ConfigError> {
+    if robot_count == 0 || robot_count as usize > MAX_ROBOTS {
+        return Err(ConfigError::RobotCount(robot_count));
+    }
+    let file_prefix = iceoryx2_file_prefix(run_prefix)?;
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(file_prefix.as_bytes())
+        .map_err(|_| ConfigError::FilePrefix(file_prefix.clone()))?;
+    let n = robot_count as usize;
+    let ps = &mut config.defaults.publish_subscribe;
+    ps.max_publishers = n + EXTRA_PORTS;
+    ps.max_subscribers = n + EXTRA_PORTS;
+    ps.max_nodes = n + EXTRA_NODES;
+    ps.subscriber_max_buffer_size = TICK_BACKLOG;
+    ps.enable_safe_overflow = true;
+    let ev = &mut config.defaults.event;
+    ev.max_notifiers = n + EXTRA_PORTS;
+    ev.max_listeners = n + EXTRA_PORTS;
+    ev.max_nodes = n + EXTRA_NODES;
+    Ok(config)
+}

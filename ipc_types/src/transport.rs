@@ -1,0 +1,499 @@
+//! The typed transport: [`Outbox`] (publisher + notifier) and [`Inbox`] (subscriber + listener)
+//! over iceoryx2 `ipc::Service`, node creation and stale-resource cleanup.
+
+use core::cell::RefCell;
+use core::fmt::Debug;
+use std::error::Error as StdError;
+
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::{
+    event as event_factory, publish_subscribe as pubsub_factory,
+};
+
+use crate::PROTOCOL_VERSION;
+use crate::services::{EventQos, Message, PubSubQos, ServiceNames, event_qos, pubsub_qos};
+use crate::validate::{InvalidMessage, ValidationContext};
+
+/// An iceoryx2 failure, with the service and operation it happened in.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// The node name is not a valid iceoryx2 node name.
+    #[error("invalid node name {name:?}: {reason}")]
+    NodeName { name: String, reason: String },
+    /// The node could not be created.
+    #[error("cannot create iceoryx2 node {name:?}: {source}")]
+    NodeCreation {
+        name: String,
+        #[source]
+        source: iceoryx2::node::NodeCreationFailure,
+    },
+    /// Listing the nodes of the run failed.
+    #[error("cannot list the iceoryx2 nodes of the run: {0}")]
+    NodeList(#[source] iceoryx2::node::NodeListFailure),
+    /// The service exists with another payload type.
+    #[error(
+        "service `{service}`: peer binary speaks another protocol version \
+         (this binary uses payload {type_name}, protocol v{PROTOCOL_VERSION}; the existing service has another type or layout)"
+    )]
+    IncompatibleTypes { service: String, type_name: String },
+    /// The service exists with smaller capacities or another overflow policy.
+    #[error(
+        "service `{service}` was created with other capacities ({detail:?}); \
+         all processes of a run must be started with the same robot_count"
+    )]
+    IncompatibleQos { service: String, detail: String },
+    /// Any other iceoryx2 failure.
+    #[error("{operation} on service `{service}` failed: {source}")]
+    Service {
+        service: String,
+        operation: &'static str,
+        #[source]
+        source: Box<dyn StdError + Send + Sync>,
+    },
+    /// [`Outbox::send`] refused a message that would be rejected by every receiver.
+    #[error("refusing to send an invalid {type_name} on `{service}`: {source}")]
+    InvalidOutgoing {
+        service: String,
+        type_name: &'static str,
+        #[source]
+        source: InvalidMessage,
+    },
+}
+
+impl IpcError {
+    fn service<E: StdError + Send + Sync + 'static>(
+        service: &ServiceName,
+        operation: &'static str,
+    ) -> impl FnOnce(E) -> IpcError {
+        let service = service.as_str().to_string();
+        move |e| IpcError::Service {
+            service,
+            operation,
+            source: Box::new(e),
+        }
+    }
+}
+
+/// The publish/subscribe port factory of payload `P`.
+pub type PubSubService<P> = pubsub_factory::PortFactory<ipc::Service, P, ()>;
+/// The event port factory.
+pub type EventService = event_factory::PortFactory<ipc::Service>;
+
+/// Creates the node of one process with the run's config (see [`crate::iceoryx2_config`]).
+pub fn create_node(config: &Config, name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| IpcError::NodeName {
+        name: name.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .create::<ipc::Service>()
+        .map_err(|source| IpcError::NodeCreation {
+            name: name.to_string(),
+            source,
+        })
+}
+
+/// What [`cleanup_stale_resources`] found.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    /// Nodes whose process is alive.
+    pub alive: usize,
+    /// Dead nodes found.
+    pub dead: usize,
+    /// Dead nodes whose resources are gone now (removed here or by another process).
+    pub removed: usize,
+    /// Dead nodes that could not be cleaned up, with the reason.
+    pub failed: Vec<String>,
+    /// Nodes in an inaccessible or undefined state (other user, corrupted files).
+    pub unknown: usize,
+}
+
+/// Removes the resources of every dead node of the run `config` (used by the supervisor before
+/// start). Nodes of other runs (other `global.prefix`) are not touched.
+pub fn cleanup_stale_resources(config: &Config) -> Result<CleanupReport, IpcError> {
+    let mut report = CleanupReport::default();
+    Node::<ipc::Service>::list(config, |state| {
+        match state {
+            NodeState::Alive(_) => report.alive += 1,
+            NodeState::Dead(view) => {
+                report.dead += 1;
+                let id = format!("{:?}", view.id());
+                match view.try_remove_stale_resources() {
+                    Ok(()) | Err(iceoryx2::node::NodeCleanupFailure::ResourcesAlreadyCleanedUp) => {
+                        report.removed += 1
+                    }
+                    Err(e) => report.failed.push(format!("node {id}: {e}")),
+                }
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => report.unknown += 1,
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(IpcError::NodeList)?;
+    Ok(report)
+}
+
+fn is_qos_mismatch(e: PublishSubscribeOpenError) -> bool {
+    use PublishSubscribeOpenError as E;
+    matches!(
+        e,
+        E::DoesNotSupportRequestedMinBufferSize
+            | E::DoesNotSupportRequestedMinHistorySize
+            | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | E::DoesNotSupportRequestedAmountOfPublishers
+            | E::DoesNotSupportRequestedAmountOfSubscribers
+            | E::DoesNotSupportRequestedAmountOfNodes
+            | E::IncompatibleOverflowBehavior
+    )
+}
+
+/// Opens or creates the publish/subscribe service `name` with payload `P` and `qos`.
+/// A payload type mismatch is reported as [`IpcError::IncompatibleTypes`].
+pub fn open_publish_subscribe<P: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    qos: &PubSubQos,
+) -> Result<PubSubService<P>, IpcError> {
+    node.service_builder(name)
+        .publish_subscribe::<P>()
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .max_nodes(qos.max_nodes)
+        .history_size(qos.history_size)
+        .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
+        .enable_safe_overflow(qos.enable_safe_overflow)
+        .open_or_create()
+        .map_err(|e| {
+            use PublishSubscribeOpenOrCreateError as OC;
+            let service = name.as_str().to_string();
+            match e {
+                OC::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes
+                    | PublishSubscribeOpenError::IncompatibleMessagingPattern,
+                ) => IpcError::IncompatibleTypes {
+                    service,
+                    // Type names are trusted: they come from our own derives.
+                    type_name: unsafe { <P as ZeroCopySend>::type_name() }.to_string(),
+                },
+                OC::PublishSubscribeOpenError(o) if is_qos_mismatch(o) => {
+                    IpcError::IncompatibleQos {
+                        service,
+                        detail: format!("{o:?}"),
+                    }
+                }
+                other => IpcError::service(name, "open_or_create publish_subscribe")(other),
+            }
+        })
+}
+
+/// Opens or creates the event service `name` with `qos`.
+pub fn open_event(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    qos: &EventQos,
+) -> Result<EventService, IpcError> {
+    node.service_builder(name)
+        .event()
+        .max_notifiers(qos.max_notifiers)
+        .max_listeners(qos.max_listeners)
+        .max_nodes(qos.max_nodes)
+        .open_or_create()
+        .map_err(|e| {
+            use EventOpenError as O;
+            let service = name.as_str().to_string();
+            match e {
+                EventOpenOrCreateError::EventOpenError(
+                    o @ (O::DoesNotSupportRequestedAmountOfNotifiers
+                    | O::DoesNotSupportRequestedAmountOfListeners
+                    | O::DoesNotSupportRequestedAmountOfNodes),
+                ) => IpcError::IncompatibleQos {
+                    service,
+                    detail: format!("{o:?}"),
+                },
+                EventOpenOrCreateError::EventOpenError(O::IncompatibleMessagingPattern) => {
+                    IpcError::IncompatibleTypes {
+                        service,
+                        type_name: "event".into(),
+                    }
+                }
+                other => IpcError::service(name, "open_or_create event")(other),
+            }
+        })
+}
+
+/// Sending side of a channel: validates, publishes and wakes the listeners.
+pub struct Outbox<T: Message> {
+    name: ServiceName,
+    ctx: ValidationContext,
+    service: PubSubService<T>,
+    publisher: Publisher<ipc::Service, T, ()>,
+    _event: EventService,
+    notifier: Notifier<ipc::Service>,
+    subscribers_seen: usize,
+    sent: u64,
+}
+
+impl<T: Message> Debug for Outbox<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Outbox")
+            .field("service", &self.name.as_str())
+            .field("sent", &self.sent)
+            .finish()
+    }
+}
+
+impl<T: Message> Outbox<T> {
+    /// Opens (or creates) `T`'s channel of the run and creates the publisher and notifier.
+    /// `ctx` sizes the QoS (robot_count) and validates outgoing messages.
+    pub fn create(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+    ) -> Result<Self, IpcError> {
+        let name = *names.publish_subscribe(T::CHANNEL);
+        let service =
+            open_publish_subscribe::<T>(node, &name, &pubsub_qos(T::CHANNEL, ctx.robot_count()))?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(IpcError::service(&name, "create publisher"))?;
+        let event_name = *names.event(T::CHANNEL);
+        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(IpcError::service(&event_name, "create notifier"))?;
+        let subscribers_seen = service.dynamic_config().number_of_subscribers();
+        Ok(Self {
+            name,
+            ctx: *ctx,
+            service,
+            publisher,
+            _event: event,
+            notifier,
+            subscribers_seen,
+            sent: 0,
+        })
+    }
+
+    /// Validates `msg`, publishes a copy and notifies the listeners. Returns the number of
+    /// subscribers the sample reached.
+    pub fn send(&mut self, msg: &T) -> Result<usize, IpcError> {
+        msg.validate(&self.ctx)
+            .map_err(|source| IpcError::InvalidOutgoing {
+                service: self.name.as_str().to_string(),
+                type_name: unsafe { <T as ZeroCopySend>::type_name() },
+                source,
+            })?;
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(IpcError::service(&self.name, "loan sample"))?;
+        sample.payload_mut().write(*msg);
+        // SAFETY: the payload was fully written on the line above.
+        let sample = unsafe { sample.assume_init() };
+        let reached = sample
+            .send()
+            .map_err(IpcError::service(&self.name, "send sample"))?;
+        self.sent += 1;
+        self.notify()?;
+        Ok(reached)
+    }
+
+    fn notify(&self) -> Result<(), IpcError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(IpcError::service(&self.name, "notify"))
+    }
+
+    /// Connects subscribers that appeared since the last send, which delivers the history
+    /// (DesiredGraph) to late joiners, and notifies them if any appeared. Call it periodically on
+    /// services with history; returns whether new subscribers were seen.
+    pub fn update_connections(&mut self) -> Result<bool, IpcError> {
+        self.publisher
+            .update_connections()
+            .map_err(IpcError::service(&self.name, "update connections"))?;
+        let now = self.service.dynamic_config().number_of_subscribers();
+        let grew = now > self.subscribers_seen;
+        self.subscribers_seen = now;
+        if grew {
+            self.notify()?;
+        }
+        Ok(grew)
+    }
+
+    /// Messages sent successfully.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// The publish/subscribe service name.
+    pub fn service_name(&self) -> &ServiceName {
+        &self.name
+    }
+}
+
+/// Counters of an [`Inbox`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InboxStats {
+    /// Samples taken from the subscriber.
+    pub received: u64,
+    /// Samples that passed validation and were handed to the callback.
+    pub delivered: u64,
+    /// Samples dropped because validation failed.
+    pub invalid: u64,
+    /// Failed `receive` calls (e.g. connection to a dead publisher); draining stops at one.
+    pub receive_errors: u64,
+    /// Last validation failure.
+    pub last_invalid: Option<InvalidMessage>,
+    /// Last receive failure.
+    pub last_receive_error: Option<String>,
+}
+
+impl InboxStats {
+    fn add(&mut self, round: InboxStats) {
+        self.received += round.received;
+        self.delivered += round.delivered;
+        self.invalid += round.invalid;
+        self.receive_errors += round.receive_errors;
+        if round.last_invalid.is_some() {
+            self.last_invalid = round.last_invalid;
+        }
+        if round.last_receive_error.is_some() {
+            self.last_receive_error = round.last_receive_error;
+        }
+    }
+}
+
+/// Receiving side of a channel: validates every sample and drops invalid ones.
+pub struct Inbox<T: Message> {
+    name: ServiceName,
+    _service: PubSubService<T>,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    _event: EventService,
+    listener: Listener<ipc::Service>,
+    max_per_drain: usize,
+    stats: RefCell<InboxStats>,
+}
+
+impl<T: Message> Debug for Inbox<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Inbox")
+            .field("service", &self.name.as_str())
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl<T: Message> Inbox<T> {
+    /// Opens (or creates) `T`'s channel of the run and creates the subscriber and listener.
+    /// `ctx` sizes the QoS (robot_count).
+    pub fn create(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+    ) -> Result<Self, IpcError> {
+        let name = *names.publish_subscribe(T::CHANNEL);
+        let qos = pubsub_qos(T::CHANNEL, ctx.robot_count());
+        let service = open_publish_subscribe::<T>(node, &name, &qos)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(IpcError::service(&name, "create subscriber"))?;
+        let event_name = *names.event(T::CHANNEL);
+        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(IpcError::service(&event_name, "create listener"))?;
+        // Everything that can be queued at once: every publisher's full queue.
+        let max_per_drain = qos.max_publishers * qos.subscriber_max_buffer_size + qos.history_size;
+        Ok(Self {
+            name,
+            _service: service,
+            subscriber,
+            _event: event,
+            listener,
+            max_per_drain,
+            stats: RefCell::new(InboxStats::default()),
+        })
+    }
+
+    /// The listener to attach to a WaitSet (`waitset.attach_notification(inbox.listener())`).
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups, then receives every pending sample (at most what all queues can
+    /// hold), validates it against `ctx` and calls `on_message` with each valid one. Invalid
+    /// samples and receive failures are counted in [`Self::stats`]. Returns the number delivered.
+    /// Takes `&self` so it can be called while [`Self::listener`] is attached to a WaitSet.
+    pub fn drain<F: FnMut(&T)>(&self, ctx: &ValidationContext, mut on_message: F) -> usize {
+        let mut round = InboxStats::default();
+        // Wake-ups first: a sample arriving after this still leaves its own wake-up pending.
+        if let Err(e) = self.listener.try_wait(|_| {}) {
+            round.receive_errors += 1;
+            round.last_receive_error = Some(format!("listener try_wait: {e:?}"));
+        }
+        for _ in 0..self.max_per_drain {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    round.received += 1;
+                    let msg: &T = sample.payload();
+                    match msg.validate(ctx) {
+                        Ok(()) => {
+                            on_message(msg);
+                            round.delivered += 1;
+                        }
+                        Err(e) => {
+                            round.invalid += 1;
+                            round.last_invalid = Some(e);
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    round.receive_errors += 1;
+                    round.last_receive_error = Some(format!("receive: {e:?}"));
+                    break;
+                }
+            }
+        }
+        let delivered = round.delivered as usize;
+        self.stats.borrow_mut().add(round);
+        delivered
+    }
+
+    /// Whether samples are queued (e.g. after a [`Self::drain`] that hit its per-call limit
+    /// while publishers kept sending).
+    pub fn has_pending(&self) -> Result<bool, IpcError> {
+        self.subscriber
+            .has_samples()
+            .map_err(IpcError::service(&self.name, "has_samples"))
+    }
+
+    /// Counters since creation (a copy).
+    pub fn stats(&self) -> InboxStats {
+        self.stats.borrow().clone()
+    }
+
+    /// The publish/subscribe service name.
+    pub fn service_name(&self) -> &ServiceName {
+        &self.name
+    }
+}

@@ -1,0 +1,468 @@
+//! Single-process iceoryx2 round trips under a unique run prefix per test, plus one child process
+//! for the dead-node cleanup.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use ipc_types::*;
+
+/// A run prefix no other test or test run uses: pid, counter, nanoseconds.
+fn unique_prefix() -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!(
+        "t{}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed),
+        nanos
+    )
+}
+
+const ROBOTS: u32 = 3;
+
+fn ctx() -> ValidationContext {
+    ValidationContext::new(ROBOTS, 4, 5, 16).expect("valid context")
+}
+
+struct Run {
+    config: iceoryx2::config::Config,
+    names: ServiceNames,
+}
+
+fn new_run() -> Run {
+    let prefix = unique_prefix();
+    Run {
+        config: iceoryx2_config(&prefix, ROBOTS).expect("valid config"),
+        names: ServiceNames::new(&prefix).expect("valid prefix"),
+    }
+}
+
+fn drain_all<T: Message>(inbox: &Inbox<T>) -> Vec<T> {
+    let mut got = Vec::new();
+    inbox.drain(&ctx(), |m| got.push(*m));
+    got
+}
+
+/// Sends `msgs` through a fresh Outbox and checks an Inbox created before it gets them in order.
+fn round_trip<T: Message + PartialEq>(node: &Node<ipc::Service>, names: &ServiceNames, msgs: &[T]) {
+    let inbox = Inbox::<T>::create(node, names, &ctx()).expect("inbox");
+    let mut outbox = Outbox::<T>::create(node, names, &ctx()).expect("outbox");
+    for m in msgs {
+        assert_eq!(outbox.send(m).expect("send"), 1, "one subscriber reached");
+    }
+    assert_eq!(outbox.sent(), msgs.len() as u64);
+    let got = drain_all(&inbox);
+    assert_eq!(got.as_slice(), msgs, "{:?}", T::CHANNEL);
+    assert_eq!(inbox.stats().received, msgs.len() as u64);
+    assert_eq!(inbox.stats().delivered, msgs.len() as u64);
+    assert_eq!(inbox.stats().invalid, 0);
+    assert!(drain_all(&inbox).is_empty(), "drained twice");
+}
+
+fn tick(n: u64) -> WorldTick {
+    let mut t = WorldTick::zeroed();
+    t.tick = n;
+    t.time_s = n as f64 * 0.033;
+    t.robot_count = ROBOTS;
+    t.drone_count = 1;
+    for i in 0..ROBOTS as usize {
+        t.poses[i] = [i as f64 + 0.5, n as f64, -1.25];
+    }
+    t.readings[1].set(0b1010, &[0.1, 0.2, 0.3]).expect("fits");
+    t.alive = 0b111;
+    t
+}
+
+fn graph(epoch: u64) -> DesiredGraph {
+    let mut g = DesiredGraph::zeroed();
+    g.epoch = epoch;
+    g.robot_count = ROBOTS;
+    g.set_edge(0, 1, true);
+    if epoch.is_multiple_of(2) {
+        g.set_edge(1, 2, true);
+    }
+    g.resources[..3].copy_from_slice(&[0b1, 0b110, 0b1000]);
+    g.alive = 0b111;
+    g.decided_tick = epoch * 10;
+    g.phase = Phase::Planning.into();
+    g.last_verdict = Verdict::Benign.into();
+    g
+}
+
+#[test]
+fn every_channel_round_trips() {
+    let run = new_run();
+    let node = create_node(&run.config, "roundtrip").expect("node");
+    round_trip(&node, &run.names, &[tick(1), tick(2)]);
+
+    let mut truth = WorldTruth {
+        tick: 4,
+        time_s: 0.4,
+        ..WorldTruth::zeroed()
+    };
+    truth.set_state(&[1.0, -2.0, 3.5, 0.0, 1e-9]).expect("fits");
+    round_trip(&node, &run.names, &[truth]);
+
+    round_trip(
+        &node,
+        &run.names,
+        &[
+            VelocityCommand {
+                robot: 0,
+                tick: 4,
+                v: 0.1,
+                omega: -0.3,
+                epoch: 2,
+            },
+            VelocityCommand {
+                robot: 2,
+                tick: 4,
+                v: 0.0,
+                omega: 0.7,
+                epoch: 2,
+            },
+        ],
+    );
+
+    let mut meas = SharedMeasurement {
+        robot: 1,
+        tick: 4,
+        epoch: 2,
+        ..SharedMeasurement::zeroed()
+    };
+    let empty = meas;
+    meas.set_rows(0b0011, &[9.0, 8.0, 7.0]).expect("fits");
+    round_trip(&node, &run.names, &[meas, empty]);
+
+    round_trip(
+        &node,
+        &run.names,
+        &[FaultReport {
+            robot: 2,
+            sensor: 3,
+            detected_tick: 50,
+            report_id: 7,
+        }],
+    );
+    round_trip(
+        &node,
+        &run.names,
+        &[FaultAck {
+            robot: 2,
+            sensor: 3,
+            report_id: 7,
+        }],
+    );
+    round_trip(&node, &run.names, &[graph(1), graph(2)]);
+
+    let mut status = AgentStatus {
+        robot: 1,
+        tick: 4,
+        epoch: 2,
+        healthy_sensors: 0b11,
+        oho: 1,
+        ..AgentStatus::zeroed()
+    };
+    status.lambda_min = 0.125;
+    status.neighbours_heard = 0b101;
+    status.set_estimate(&[0.5; 5]).expect("fits");
+    round_trip(&node, &run.names, &[status]);
+}
+
+#[test]
+fn invalid_raw_message_is_dropped_and_counted() {
+    let run = new_run();
+    let node = create_node(&run.config, "invalid").expect("node");
+    let inbox = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
+
+    // A peer that bypasses Outbox validation.
+    let name = run.names.publish_subscribe(Channel::FaultReport);
+    let raw = open_publish_subscribe::<FaultReport>(
+        &node,
+        name,
+        &pubsub_qos(Channel::FaultReport, ROBOTS),
+    )
+    .expect("open raw");
+    let publisher = raw.publisher_builder().create().expect("raw publisher");
+    let bad = FaultReport {
+        robot: ROBOTS,
+        sensor: 0,
+        detected_tick: 1,
+        report_id: 1,
+    };
+    let good = FaultReport {
+        robot: 1,
+        sensor: 0,
+        detected_tick: 1,
+        report_id: 2,
+    };
+    publisher.send_copy(bad).expect("send bad");
+    publisher.send_copy(good).expect("send good");
+
+    assert_eq!(drain_all(&inbox), vec![good]);
+    let stats = inbox.stats();
+    assert_eq!((stats.received, stats.delivered, stats.invalid), (2, 1, 1));
+    assert_eq!(
+        stats.last_invalid.as_ref().map(|e| e.field()),
+        Some("robot")
+    );
+
+    // The Outbox refuses to send it at all.
+    let mut outbox = Outbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("outbox");
+    let err = outbox
+        .send(&bad)
+        .expect_err("invalid message must be refused");
+    assert!(matches!(err, IpcError::InvalidOutgoing { .. }), "{err}");
+    assert!(err.to_string().contains("resmon::v1::FaultReport"), "{err}");
+    assert_eq!(outbox.sent(), 0);
+}
+
+#[test]
+fn different_prefixes_do_not_see_each_other() {
+    let run_a = new_run();
+    let run_b = new_run();
+    let node_a = create_node(&run_a.config, "a").expect("node a");
+    let node_b = create_node(&run_b.config, "b").expect("node b");
+    // Same service names in both configs: only global.prefix separates them.
+    let inbox_b = Inbox::<VelocityCommand>::create(&node_b, &run_a.names, &ctx()).expect("inbox b");
+    let mut outbox_a =
+        Outbox::<VelocityCommand>::create(&node_a, &run_a.names, &ctx()).expect("outbox a");
+    let cmd = VelocityCommand {
+        robot: 1,
+        tick: 1,
+        v: 0.2,
+        omega: 0.0,
+        epoch: 1,
+    };
+    assert_eq!(
+        outbox_a.send(&cmd).expect("send"),
+        0,
+        "no subscriber in run a yet"
+    );
+    let inbox_a = Inbox::<VelocityCommand>::create(&node_a, &run_a.names, &ctx()).expect("inbox a");
+    assert_eq!(outbox_a.send(&cmd).expect("send"), 1);
+    assert_eq!(drain_all(&inbox_a), vec![cmd]);
+    assert!(drain_all(&inbox_b).is_empty());
+    assert_eq!(inbox_b.stats().received, 0);
+
+    // Node listings are per run as well.
+    let listed_b = cleanup_stale_resources(&run_b.config).expect("list b");
+    assert_eq!((listed_b.alive, listed_b.dead), (1, 0));
+}
+
+#[test]
+fn late_subscriber_gets_the_last_desired_graph() {
+    let run = new_run();
+    let base = create_node(&run.config, "base").expect("base node");
+    let mut outbox = Outbox::<DesiredGraph>::create(&base, &run.names, &ctx()).expect("outbox");
+    outbox.send(&graph(1)).expect("send 1");
+    outbox.send(&graph(2)).expect("send 2");
+
+    // A (re)starting agent: its own node, created after the graph was published.
+    let agent = create_node(&run.config, "agent").expect("agent node");
+    let inbox = Inbox::<DesiredGraph>::create(&agent, &run.names, &ctx()).expect("inbox");
+    assert!(
+        outbox.update_connections().expect("update"),
+        "the new subscriber is seen"
+    );
+    assert!(
+        !outbox.update_connections().expect("update"),
+        "and only once"
+    );
+    assert_eq!(
+        drain_all(&inbox),
+        vec![graph(2)],
+        "history of 1: only the newest graph"
+    );
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("resmon::v2::FaultAck")]
+struct FaultAckFromNewerBinary {
+    robot: u32,
+    sensor: u32,
+    report_id: u64,
+}
+
+#[test]
+fn other_type_name_on_a_service_is_refused_as_other_protocol() {
+    assert_eq!(size_of::<FaultAckFromNewerBinary>(), size_of::<FaultAck>());
+    assert_eq!(
+        align_of::<FaultAckFromNewerBinary>(),
+        align_of::<FaultAck>()
+    );
+    let run = new_run();
+    let node = create_node(&run.config, "proto").expect("node");
+    let _existing = Outbox::<FaultAck>::create(&node, &run.names, &ctx()).expect("outbox");
+    let name = run.names.publish_subscribe(Channel::FaultAck);
+    let err = open_publish_subscribe::<FaultAckFromNewerBinary>(
+        &node,
+        name,
+        &pubsub_qos(Channel::FaultAck, ROBOTS),
+    )
+    .expect_err("another type name must be refused");
+    assert!(
+        matches!(&err, IpcError::IncompatibleTypes { service, .. } if service == name.as_str()),
+        "{err:?}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.contains("peer binary speaks another protocol version"),
+        "{text}"
+    );
+    assert!(text.contains("resmon::v2::FaultAck"), "{text}");
+}
+
+#[test]
+fn larger_team_on_an_existing_service_is_refused_with_a_clear_error() {
+    let run = new_run();
+    let node = create_node(&run.config, "qos").expect("node");
+    let _small = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let bigger = ValidationContext::new(ROBOTS + 5, 4, 5, 16).expect("valid");
+    let err = Outbox::<SharedMeasurement>::create(&node, &run.names, &bigger)
+        .expect_err("must be refused");
+    assert!(matches!(err, IpcError::IncompatibleQos { .. }), "{err:?}");
+    assert!(err.to_string().contains("same robot_count"), "{err}");
+}
+
+#[test]
+fn invalid_node_name_is_an_error() {
+    let run = new_run();
+    let long = "n".repeat(200);
+    assert!(matches!(
+        create_node(&run.config, &long),
+        Err(IpcError::NodeName { .. })
+    ));
+}
+
+#[test]
+fn waitset_wakes_on_a_message_from_another_thread() {
+    let run = new_run();
+    let node = create_node(&run.config, "waiter").expect("node");
+    let inbox = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .expect("waitset");
+    let guard = waitset
+        .attach_notification(inbox.listener())
+        .expect("attach");
+
+    let mut expected = SharedMeasurement {
+        robot: 2,
+        tick: 99,
+        epoch: 3,
+        ..SharedMeasurement::zeroed()
+    };
+    expected.set_rows(0b1, &[42.0]).expect("fits");
+    let (done_tx, done_rx) = mpsc::channel::<()>();
+    let sender_config = run.config.clone();
+    let sender_names = run.names.clone();
+    let sender = std::thread::spawn(move || -> Result<(), String> {
+        let node = create_node(&sender_config, "sender").map_err(|e| e.to_string())?;
+        let mut outbox = Outbox::<SharedMeasurement>::create(&node, &sender_names, &ctx())
+            .map_err(|e| e.to_string())?;
+        outbox.send(&expected).map_err(|e| e.to_string())?;
+        // Keep the publisher alive until the receiver is done (bounded, so it cannot hang).
+        let _ = done_rx.recv_timeout(Duration::from_secs(30));
+        Ok(())
+    });
+
+    let mut got = Vec::new();
+    let give_up = Instant::now() + Duration::from_secs(30);
+    while got.is_empty() && Instant::now() < give_up {
+        let result = waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&guard) {
+                        inbox.drain(&ctx(), |m| got.push(*m));
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_millis(200),
+            )
+            .expect("wait");
+        assert!(
+            matches!(result, WaitSetRunResult::AllEventsHandled),
+            "{result:?}"
+        );
+    }
+    let _ = done_tx.send(());
+    sender.join().expect("sender thread").expect("sender");
+    assert_eq!(
+        got,
+        vec![expected],
+        "the WaitSet woke and drain delivered the message"
+    );
+}
+
+const CHILD_ENV: &str = "RESMON_IPC_TYPES_CHILD_PREFIX";
+
+/// Helper run as a child process by `dead_nodes_are_cleaned_up`: opens a node with services and
+/// dies without cleanup.
+#[test]
+#[ignore = "run only as the child of dead_nodes_are_cleaned_up"]
+fn child_dies_holding_a_node() {
+    let Ok(prefix) = std::env::var(CHILD_ENV) else {
+        return;
+    };
+    let config = iceoryx2_config(&prefix, ROBOTS).expect("config");
+    let names = ServiceNames::new(&prefix).expect("names");
+    let node = create_node(&config, "doomed").expect("node");
+    let outbox = Outbox::<FaultReport>::create(&node, &names, &ctx()).expect("outbox");
+    std::hint::black_box(&outbox);
+    std::process::abort();
+}
+
+#[test]
+fn dead_nodes_are_cleaned_up() {
+    let run = new_run();
+    let exe = std::env::current_exe().expect("test binary path");
+    let status = std::process::Command::new(exe)
+        .args([
+            "--ignored",
+            "--exact",
+            "child_dies_holding_a_node",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env(CHILD_ENV, run.names.prefix())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .expect("spawn child");
+    assert!(!status.success(), "the child must die by abort");
+
+    let first = cleanup_stale_resources(&run.config).expect("cleanup");
+    assert_eq!(
+        first,
+        CleanupReport {
+            alive: 0,
+            dead: 1,
+            removed: 1,
+            failed: vec![],
+            unknown: 0
+        }
+    );
+    let second = cleanup_stale_resources(&run.config).expect("cleanup again");
+    assert_eq!(second, CleanupReport::default(), "nothing left");
+
+    // The dead node's service can be reused with the same capacities.
+    let node = create_node(&run.config, "heir").expect("node");
+    let inbox = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
+    let mut outbox = Outbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("outbox");
+    let report = FaultReport {
+        robot: 0,
+        sensor: 1,
+        detected_tick: 3,
+        report_id: 1,
+    };
+    outbox.send(&report).expect("send");
+    assert_eq!(drain_all(&inbox), vec![report]);
+}

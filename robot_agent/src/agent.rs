@@ -1,0 +1,374 @@
+//! The agent's per-tick logic, free of IPC: fault detection from missing sensor data, the choice of
+//! fused neighbours, the Kalman update with own and shared rows, the robot's effective one-hop
+//! observability, and the FCBF command. The `robot_agent` process is a thin shell around it.
+//!
+//! A robot's *position* for the Δ-disk graph is its controller's projection point (body centre plus
+//! `projection_distance` along the heading), everywhere in resmon, so that the FCBF's guarantee
+//! on projection points is exactly the communication condition.
+
+use crate::controller::{
+    projection_point, si_to_unicycle, Arena, ControlMode, FcbfController, FcbfParams, UnicycleLimits,
+};
+use crate::estimator::KalmanFilter;
+use nalgebra::{DMatrix, DVector};
+use team_model::graph::{bits, distance};
+use team_model::linalg::{lambda_min, stack_rows};
+use team_model::sensors::{set_members, SensorSet};
+use team_model::{Graph, Scenario, TeamModel};
+use thiserror::Error;
+
+/// A healthy sensor without data this many ticks in a row is declared failed.
+pub const FAULT_DEBOUNCE_TICKS: u64 = 3;
+/// An unacknowledged fault report is sent again after this many ticks.
+pub const REPORT_RETRY_TICKS: u64 = 10;
+/// Prior standard deviation of the initial estimate (the formation's start is known roughly).
+pub const INITIAL_ESTIMATE_STD: f64 = 0.1;
+
+#[derive(Debug, Error)]
+pub enum AgentError {
+    #[error("robot {robot} is not in the scenario's team 1..={count}")]
+    UnknownRobot { robot: usize, count: usize },
+    #[error("cannot set up the estimator: {0}")]
+    Estimator(#[from] crate::estimator::EstimatorError),
+    #[error("cannot set up the controller: {0}")]
+    Controller(#[from] crate::controller::ControllerError),
+    #[error("cannot discretise the process: {0}")]
+    Process(#[from] team_model::process::ProcessError),
+}
+
+/// Rows one robot measured in one tick (its own, or a neighbour's shared ones).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rows {
+    pub robot: usize,
+    pub sensors: SensorSet,
+    pub values: Vec<f64>,
+}
+
+/// The desired graph in force, as the base station last published it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphInForce {
+    pub epoch: u64,
+    pub graph: Graph,
+    pub resources: Vec<SensorSet>,
+    pub alive: u128,
+}
+
+/// A fault report to send (again).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutgoingReport {
+    pub sensor: usize,
+    pub detected_tick: u64,
+    pub report_id: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PendingReport {
+    report: OutgoingReport,
+    last_sent: Option<u64>,
+}
+
+/// What an agent does at the end of a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickOutcome {
+    pub v: f64,
+    pub omega: f64,
+    pub mode: ControlMode,
+    pub oho: bool,
+    pub lambda_min: f64,
+    pub neighbours_heard: u128,
+    pub reports: Vec<OutgoingReport>,
+}
+
+pub struct AgentCore {
+    me: usize,
+    delta: f64,
+    dt: f64,
+    meas_std: f64,
+    input_amplitude: f64,
+    input_frequency: f64,
+    model: TeamModel,
+    kf: KalmanFilter,
+    controller: FcbfController,
+    limits: UnicycleLimits,
+    believed_healthy: SensorSet,
+    missing_for: Vec<u64>,
+    pending: Vec<PendingReport>,
+    next_report_id: u64,
+    in_force: GraphInForce,
+    last_tick: Option<u64>,
+    qp_fallbacks: u64,
+}
+
+impl AgentCore {
+    /// The agent of robot `me` (0-based) in scenario `s`, starting from the scenario's graph.
+    pub fn new(s: &Scenario, me: usize) -> Result<Self, AgentError> {
+        let count = s.robot_count();
+        if me >= count {
+            return Err(AgentError::UnknownRobot { robot: me + 1, count });
+        }
+        let p = &s.file.process;
+        let t = &s.file.team;
+        let (ad, bd) = s.process.discretise(t.time_step)?;
+        let n = s.team.state_dim();
+        let q = DMatrix::identity(n, n) * p.process_noise_std.powi(2);
+        let p0 = DMatrix::identity(n, n) * INITIAL_ESTIMATE_STD.powi(2);
+        let kf = KalmanFilter::new(ad, bd, q, DVector::from_vec(s.initial_state.clone()), p0)?;
+        let [x_min, x_max, y_min, y_max] = t.arena;
+        let params = FcbfParams { delta: t.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
+        let controller = FcbfController::new(params)?;
+        let sensor_count = s.team.sensor_count();
+        Ok(Self {
+            me,
+            delta: t.communication_range,
+            dt: t.time_step,
+            // A noiseless scenario still needs a positive R for the filter.
+            meas_std: p.measurement_noise_std.max(1e-6),
+            input_amplitude: p.leader_input_amplitude,
+            input_frequency: p.leader_input_frequency,
+            model: s.team.clone(),
+            kf,
+            controller,
+            limits: UnicycleLimits::default(),
+            believed_healthy: s.initial_resources[me],
+            missing_for: vec![0; sensor_count],
+            pending: Vec::new(),
+            next_report_id: 1,
+            in_force: GraphInForce { epoch: 0, graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive: all_robots(count) },
+            last_tick: None,
+            qp_fallbacks: 0,
+        })
+    }
+
+    pub fn robot(&self) -> usize {
+        self.me
+    }
+
+    pub fn epoch(&self) -> u64 {
+        self.in_force.epoch
+    }
+
+    pub fn estimate(&self) -> &DVector<f64> {
+        self.kf.state()
+    }
+
+    pub fn believed_healthy(&self) -> SensorSet {
+        self.believed_healthy
+    }
+
+    pub fn qp_fallbacks(&self) -> u64 {
+        self.qp_fallbacks
+    }
+
+    pub fn unacked_reports(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// Adopts a newer desired graph; older or equal epochs are ignored.
+    pub fn adopt_graph(&mut self, g: GraphInForce) -> bool {
+        if g.epoch <= self.in_force.epoch && self.in_force.epoch != 0 {
+            return false;
+        }
+        self.in_force = g;
+        true
+    }
+
+    /// The base station acknowledged a report.
+    pub fn acknowledge(&mut self, sensor: usize, report_id: u64) {
+        self.pending.retain(|p| !(p.report.sensor == sensor && p.report.report_id == report_id));
+    }
+
+    /// The rows this robot shares this tick: the data of the sensors it still believes healthy.
+    /// Also runs fault detection on the readings (a sensor silent for `FAULT_DEBOUNCE_TICKS`).
+    pub fn observe_own(&mut self, tick: u64, with_data: SensorSet, rows: &[f64]) -> Rows {
+        for k in set_members(self.believed_healthy) {
+            if with_data & (1 << k) != 0 {
+                self.missing_for[k] = 0;
+                continue;
+            }
+            self.missing_for[k] += 1;
+            if self.missing_for[k] >= FAULT_DEBOUNCE_TICKS {
+                self.believed_healthy &= !(1 << k);
+                let report = OutgoingReport { sensor: k, detected_tick: tick + 1 - FAULT_DEBOUNCE_TICKS, report_id: self.next_report_id };
+                self.next_report_id += 1;
+                self.pending.push(PendingReport { report, last_sent: None });
+            }
+        }
+        // Keep only the rows of sensors both producing data and believed healthy.
+        let share = with_data & self.believed_healthy;
+        let mut values = Vec::new();
+        let mut offset = 0;
+        for k in set_members(with_data) {
+            let r = self.model.sensor_matrix(k).nrows();
+            if share & (1 << k) != 0 {
+                if let Some(chunk) = rows.get(offset..offset + r) {
+                    values.extend_from_slice(chunk);
+                }
+            }
+            offset += r;
+        }
+        Rows { robot: self.me, sensors: share, values }
+    }
+
+    /// Neighbours whose measurements this robot fuses at these poses: neighbours in the desired
+    /// graph in force, within Δ of it, and alive.
+    pub fn fused_neighbours(&self, poses: &[[f64; 3]]) -> Vec<usize> {
+        let d = self.controller.params().projection_distance;
+        let me = projection_point(poses[self.me], d);
+        self.in_force
+            .graph
+            .neighbours(self.me)
+            .filter(|&j| j < poses.len() && self.in_force.alive & (1u128 << j) != 0)
+            .filter(|&j| distance(me, projection_point(poses[j], d)) <= self.delta)
+            .collect()
+    }
+
+    /// Number of measurement rows a message with this sensor set must carry.
+    pub fn rows_for(&self, sensors: SensorSet) -> usize {
+        set_members(sensors).filter(|&k| k < self.model.sensor_count()).map(|k| self.model.sensor_matrix(k).nrows()).sum()
+    }
+
+    /// Ends the tick: Kalman predict/update with own and fused rows, effective OHO and λ_min, the
+    /// FCBF command for the desired graph, and the fault reports to send now.
+    pub fn finish_tick(&mut self, tick: u64, poses: &[[f64; 3]], own: &Rows, fused: &[Rows]) -> TickOutcome {
+        if let Some(prev) = self.last_tick {
+            // Predict over every tick since the last one (one, unless ticks were missed).
+            for k in prev..tick {
+                let u = DVector::from_element(1, self.input_amplitude * (self.input_frequency * k as f64 * self.dt).sin());
+                let _ = self.kf.predict(&u);
+            }
+        }
+        self.last_tick = Some(tick);
+
+        let mut fused_set = own.sensors;
+        let mut gram = self.model.robot_gramian(own.sensors);
+        let mut heard = 1u128 << self.me;
+        let mut blocks: Vec<&DMatrix<f64>> = Vec::new();
+        let mut z = Vec::new();
+        for r in std::iter::once(own).chain(fused.iter()) {
+            if self.rows_for(r.sensors) != r.values.len() {
+                continue; // malformed rows never reach the filter
+            }
+            if r.robot != self.me {
+                heard |= 1u128 << r.robot;
+                fused_set |= r.sensors;
+                gram += self.model.robot_gramian(r.sensors);
+            }
+            for k in set_members(r.sensors) {
+                blocks.push(self.model.sensor_matrix(k));
+            }
+            z.extend_from_slice(&r.values);
+        }
+        if !z.is_empty() {
+            let h = stack_rows(&blocks, self.model.state_dim());
+            let _ = self.kf.update(&h, &DVector::from_vec(z), self.meas_std);
+        }
+        let oho = self.model.is_set_observable(fused_set);
+
+        let desired: Vec<usize> = self.in_force.graph.neighbours(self.me).filter(|&j| j < poses.len() && self.in_force.alive & (1u128 << j) != 0).collect();
+        let (v, omega, mode) = match self.controller.compute(self.me, poses, &desired) {
+            Ok(out) => match si_to_unicycle(out.u, poses[self.me][2], self.controller.params().projection_distance, self.limits) {
+                Ok((v, w)) => (v, w, out.mode),
+                Err(_) => (0.0, 0.0, ControlMode::Stopped),
+            },
+            Err(_) => (0.0, 0.0, ControlMode::Stopped),
+        };
+        if mode != ControlMode::Nominal {
+            self.qp_fallbacks += 1;
+        }
+
+        let mut reports = Vec::new();
+        for p in &mut self.pending {
+            if p.last_sent.is_none_or(|t| tick >= t + REPORT_RETRY_TICKS) {
+                p.last_sent = Some(tick);
+                reports.push(p.report);
+            }
+        }
+        TickOutcome { v, omega, mode, oho, lambda_min: lambda_min(&gram), neighbours_heard: heard & !(1u128 << self.me), reports }
+    }
+}
+
+/// Bitmask of robots 0..count.
+pub fn all_robots(count: usize) -> u128 {
+    if count >= 128 { u128::MAX } else { (1u128 << count) - 1 }
+}
+
+/// Robots of a bitmask, ascending.
+pub fn robots_of(mask: u128) -> impl Iterator<Item = usize> {
+    bits(mask)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper() -> Scenario {
+        Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()
+    }
+
+    #[test]
+    fn detects_a_silent_sensor_after_the_debounce_and_retries_until_acknowledged() {
+        let s = paper();
+        let mut a = AgentCore::new(&s, 6).unwrap(); // robot 7, sensor 4 only
+        let poses = s.initial_poses();
+        let rows = vec![0.0; 5];
+        for t in 0..150 {
+            let own = a.observe_own(t, 1 << 3, &rows);
+            assert_eq!(own.sensors, 1 << 3);
+            assert!(a.finish_tick(t, &poses, &own, &[]).reports.is_empty());
+        }
+        let mut sent = Vec::new();
+        for t in 150..175 {
+            let own = a.observe_own(t, 0, &[]);
+            sent.extend(a.finish_tick(t, &poses, &own, &[]).reports.into_iter().map(|r| (t, r)));
+        }
+        // Declared at tick 152 (third silent tick), dated 150, re-sent every 10 ticks.
+        assert_eq!(sent.iter().map(|(t, _)| *t).collect::<Vec<_>>(), vec![152, 162, 172]);
+        assert!(sent.iter().all(|(_, r)| r.sensor == 3 && r.detected_tick == 150 && r.report_id == 1));
+        assert_eq!(a.believed_healthy(), 0);
+        a.acknowledge(3, 1);
+        let own = a.observe_own(182, 0, &[]);
+        assert!(a.finish_tick(182, &poses, &own, &[]).reports.is_empty());
+        assert_eq!(a.unacked_reports(), 0);
+    }
+
+    #[test]
+    fn fuses_only_desired_neighbours_within_range() {
+        let s = paper();
+        let a = AgentCore::new(&s, 7).unwrap(); // robot 8: neighbours 1, 7, 9
+        let mut poses = s.initial_poses();
+        assert_eq!(a.fused_neighbours(&poses), vec![0, 6, 8]);
+        poses[6] = [-1.5, -0.9, 0.0]; // robot 7 drives out of range
+        assert_eq!(a.fused_neighbours(&poses), vec![0, 8]);
+    }
+
+    #[test]
+    fn effective_oho_follows_what_was_fused() {
+        let s = paper();
+        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensors 1, 2
+        let poses = s.initial_poses();
+        let own = a.observe_own(0, 0b11, &[0.0; 10]);
+        let alone = a.finish_tick(0, &poses, &own, &[]);
+        assert!(!alone.oho, "sensors 1 and 2 alone do not observe heights");
+        let robot7 = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 5] };
+        let own = a.observe_own(1, 0b11, &[0.0; 10]);
+        let with7 = a.finish_tick(1, &poses, &own, &[robot7]);
+        assert!(with7.oho && with7.lambda_min > 0.0);
+        assert_eq!(with7.neighbours_heard, 1 << 6);
+        // Malformed rows (wrong length) are not fused.
+        let bad = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 4] };
+        let own = a.observe_own(2, 0b11, &[0.0; 10]);
+        assert!(!a.finish_tick(2, &poses, &own, &[bad]).oho);
+    }
+
+    #[test]
+    fn newer_graphs_replace_older_ones_only() {
+        let s = paper();
+        let mut a = AgentCore::new(&s, 0).unwrap();
+        let g = |epoch| GraphInForce { epoch, graph: Graph::complete(9).unwrap(), resources: s.initial_resources.clone(), alive: all_robots(9) };
+        assert!(a.adopt_graph(g(3)));
+        assert!(!a.adopt_graph(g(2)));
+        assert!(!a.adopt_graph(g(3)));
+        assert_eq!(a.epoch(), 3);
+        assert!(AgentCore::new(&s, 9).is_err());
+    }
+}
