@@ -11,6 +11,8 @@
 pub mod messages;
 pub mod services;
 pub mod transport;
+pub mod records;
+pub mod runtime;
 pub mod validate;
 
 #[cfg(test)]
@@ -29,7 +31,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 
 pub use messages::{
     AgentStatus, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RobotReadings,
-    SharedMeasurement, VelocityCommand, Verdict, WorldTick, WorldTruth,
+    SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth,
 };
 pub use services::{
     Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PrefixError, PubSubQos,

@@ -51,6 +51,9 @@ impl Default for RobotReadings {
     }
 }
 
+/// `WorldTick::flags` bit: the run is over.
+pub const WORLD_TICK_FINAL: u32 = 1;
+
 /// One simulation tick as seen by everyone (process_sim -> all).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -62,8 +65,10 @@ pub struct WorldTick {
     pub time_s: f64,
     /// Number of robots in the run; entries from `robot_count` on are unused.
     pub robot_count: u32,
-    /// Number of drones among the robots.
+    /// Number of drones of the monitored swarm (0 for an explicit process).
     pub drone_count: u32,
+    /// `WORLD_TICK_FINAL`: the scenario's last tick has passed; receivers flush and exit.
+    pub flags: u32,
     /// Pose of each robot: x, y, heading.
     pub poses: [[f64; 3]; MAX_ROBOTS],
     /// Sensor readings of each robot.
@@ -80,6 +85,7 @@ impl WorldTick {
             time_s: 0.0,
             robot_count: 0,
             drone_count: 0,
+            flags: 0,
             poses: [[0.0; 3]; MAX_ROBOTS],
             readings: [RobotReadings::zeroed(); MAX_ROBOTS],
             alive: 0,

@@ -71,12 +71,12 @@ fn world_tick_bad_fields_are_named() {
     );
 
     let mut t = good_tick();
-    t.drone_count = 5;
+    t.drone_count = 22; // more drones than a MAX_STATE-sized swarm holds
     assert!(matches!(
         rejected(&t, &c, "drone_count"),
         InvalidMessage::TooLarge {
-            value: 5,
-            limit: 4,
+            value: 22,
+            limit: 21,
             ..
         }
     ));
@@ -674,4 +674,15 @@ fn qos_fits_the_team() {
     }
     assert_eq!(pubsub_qos(Channel::DesiredGraph, n).history_size, 1);
     assert!(pubsub_qos(Channel::WorldTick, n).max_subscribers >= n as usize + 4);
+}
+
+#[test]
+fn world_tick_flags_beyond_final_are_rejected() {
+    let ctx = ValidationContext::new(2, 1, 3, 4).unwrap();
+    let mut t = WorldTick::zeroed();
+    t.robot_count = 2;
+    t.flags = crate::WORLD_TICK_FINAL;
+    assert!(t.validate(&ctx).is_ok());
+    t.flags = 2;
+    assert_eq!(t.validate(&ctx).unwrap_err().field(), "flags");
 }

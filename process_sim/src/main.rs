@@ -1,1 +1,164 @@
-fn main() {}
+//! `process_sim`: the world process. A thin shell around `process_sim::world::World` speaking the
+//! protocol of docs/protocol.md: publish each tick, wait (lockstep) for every live agent's
+//! command and the base station's decision for the tick, step.
+
+use clap::Parser;
+use iceoryx2::prelude::*;
+use ipc_types::records::{data_path, JsonlWriter, ProcessStats, WorldRecord};
+use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
+use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL};
+use process_sim::world::World;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use tracing::{error, info, warn};
+
+#[derive(Debug, Parser)]
+#[command(name = "process_sim", about = "The resmon world: quadrotor swarm, robot bodies, simulated sensors")]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// How long to wait for every agent and the base station to come up.
+    #[arg(long, default_value_t = 60)]
+    startup_timeout_s: u64,
+}
+
+/// A hello `AgentStatus` carries this tick: the agent is up, before tick 0.
+const HELLO_TICK: u64 = u64::MAX;
+
+fn main() -> ExitCode {
+    init_logging();
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            error!("process_sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    let mut shell = ProcessShell::start(&args.common, "world")?;
+    let s = shell.scenario.clone();
+    let n = s.robot_count();
+    let everyone = robot_agent_mask(n);
+    let mut world = World::from_scenario(&s)?;
+    let mut tick_out = Outbox::<WorldTick>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let mut truth_out = Outbox::<WorldTruth>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let commands = Inbox::<VelocityCommand>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let graphs = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
+    let _g1 = waitset.attach_notification(commands.listener())?;
+    let _g2 = waitset.attach_notification(statuses.listener())?;
+    let _g3 = waitset.attach_notification(graphs.listener())?;
+    let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "world.jsonl"))?;
+    shell.signal_ready()?;
+
+    // Start-up: every agent's hello and the base station's first graph.
+    let ctx = shell.ctx.clone();
+    let mut hello = 0u128;
+    let mut alive = everyone;
+    let mut decided: Option<u64> = None; // decided_tick of the newest graph; u64::MAX = "before tick 0"
+    let startup = Instant::now() + Duration::from_secs(args.startup_timeout_s);
+    let end = wait_until(&waitset, startup, || {
+        statuses.drain(&ctx, |m| {
+            if m.tick == HELLO_TICK {
+                hello |= 1u128 << m.robot;
+            }
+        });
+        graphs.drain(&ctx, |g| {
+            alive = g.alive;
+            decided = Some(g.decided_tick);
+        });
+        hello & everyone == everyone && decided.is_some()
+    })?;
+    match end {
+        WaitEnd::Ready => info!("all {n} agents and the base station are up"),
+        WaitEnd::Terminate => return Ok(()),
+        WaitEnd::Deadline => return Err(format!("start-up timed out: agents up {hello:b}, base station graph {}", decided.is_some()).into()),
+    }
+
+    let ticks = s.file.team.ticks;
+    let period = Duration::from_secs_f64(s.file.team.time_step);
+    let mut deadline_misses = 0u64;
+    let mut msg = Box::new(WorldTick::zeroed());
+    let mut truth = Box::new(WorldTruth::zeroed());
+    let started = Instant::now();
+    for t in 0..ticks {
+        let readings = world.sense();
+        fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, 0)?;
+        truth.tick = t;
+        truth.time_s = world.time();
+        truth.set_state(world.state().as_slice())?;
+        truth_out.send(&truth)?;
+        tick_out.send(&msg)?;
+        records.write(&WorldRecord { tick: t, time_s: world.time(), state: world.state().iter().cloned().collect(), poses: world.poses().to_vec() })?;
+
+        let mut answered = 0u128;
+        let tick_deadline = match shell.args.mode {
+            Mode::Lockstep => Instant::now() + shell.deadline(),
+            Mode::Realtime => started + period * (t as u32 + 1),
+        };
+        let end = wait_until(&waitset, tick_deadline, || {
+            commands.drain(&ctx, |c| {
+                if c.tick == t {
+                    answered |= 1u128 << c.robot;
+                }
+                // A late command of an earlier tick still beats the watchdog in realtime mode.
+                if c.tick <= t {
+                    let _ = world.command(c.robot as usize, c.tick, c.v, c.omega);
+                }
+            });
+            graphs.drain(&ctx, |g| {
+                alive = g.alive;
+                decided = Some(g.decided_tick);
+            });
+            statuses.drain(&ctx, |_| {});
+            shell.args.mode == Mode::Lockstep && answered & alive == alive && decided.is_some_and(|d| d != u64::MAX && d >= t)
+        })?;
+        match end {
+            WaitEnd::Terminate => break,
+            WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
+                deadline_misses += 1;
+                warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
+            }
+            _ => {}
+        }
+        world.step();
+        shell.heartbeat();
+    }
+    let readings = world.sense();
+    fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, WORLD_TICK_FINAL)?;
+    tick_out.send(&msg)?;
+    records.flush()?;
+    let mut stats = ProcessStats { process: "world".into(), deadline_misses, ..Default::default() };
+    for st in [commands.stats(), statuses.stats(), graphs.stats()] {
+        stats.absorb(&st);
+    }
+    stats.write(shell.run_dir())?;
+    info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
+    Ok(())
+}
+
+fn robot_agent_mask(n: usize) -> u128 {
+    if n >= 128 { u128::MAX } else { (1u128 << n) - 1 }
+}
+
+fn missing(mask: u128) -> Vec<usize> {
+    team_model::graph::bits(mask).map(|i| i + 1).collect()
+}
+
+fn fill_tick(msg: &mut WorldTick, world: &World, readings: &[process_sim::world::Readings], drones: usize, alive: u128, flags: u32) -> Result<(), ipc_types::InvalidMessage> {
+    msg.tick = world.tick();
+    msg.time_s = world.time();
+    msg.robot_count = readings.len() as u32;
+    msg.drone_count = drones as u32;
+    msg.flags = flags;
+    msg.alive = alive;
+    for (i, (r, p)) in readings.iter().zip(world.poses()).enumerate() {
+        msg.poses[i] = *p;
+        msg.readings[i].set(r.sensors, &r.rows)?;
+    }
+    Ok(())
+}

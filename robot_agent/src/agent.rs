@@ -372,3 +372,14 @@ mod tests {
         assert!(AgentCore::new(&s, 9).is_err());
     }
 }
+
+#[cfg(test)]
+mod reference_point_tests {
+    #[test]
+    fn controller_projection_is_the_team_reference_point() {
+        let d = crate::controller::FcbfParams::default().projection_distance;
+        assert_eq!(d, team_model::graph::ROBOT_REFERENCE_OFFSET);
+        let pose = [0.3, -0.2, 1.1];
+        assert_eq!(crate::controller::projection_point(pose, d), team_model::graph::reference_point(pose));
+    }
+}

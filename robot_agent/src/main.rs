@@ -1,1 +1,216 @@
-fn main() {}
+//! `robot_agent --robot ID`: one robot's process, a thin shell around `robot_agent::agent::AgentCore`
+//! speaking the protocol of docs/protocol.md.
+
+use clap::Parser;
+use iceoryx2::prelude::*;
+use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
+use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
+use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
+use robot_agent::agent::{AgentCore, GraphInForce, Rows};
+use robot_agent::controller::ControlMode;
+use std::collections::BTreeMap;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use team_model::graph::bits;
+use team_model::sensors::set_members;
+use team_model::Graph;
+use tracing::{error, info, warn};
+
+#[derive(Debug, Parser)]
+#[command(name = "robot_agent", about = "One resmon robot: sensor sharing, Kalman filter, FCBF controller, fault reports")]
+struct Args {
+    /// The robot's id (1-based, as in the scenario).
+    #[arg(long)]
+    robot: usize,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+/// A hello `AgentStatus` carries this tick: the agent is up, before tick 0.
+const HELLO_TICK: u64 = u64::MAX;
+/// Realtime mode: how long to wait for neighbours' measurements of a tick.
+const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
+/// How long to wait for the next tick before checking again (the world may still be starting).
+const IDLE_WAIT: Duration = Duration::from_secs(1);
+
+fn main() -> ExitCode {
+    init_logging();
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            error!("robot_agent {}: {e}", args.robot);
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The graph a `DesiredGraph` message describes.
+pub fn graph_in_force(g: &DesiredGraph) -> GraphInForce {
+    let n = g.robot_count as usize;
+    let mut graph = Graph::empty(n).unwrap_or_else(|_| Graph::empty(0).expect("empty graph"));
+    for i in 0..n {
+        for j in bits(g.adjacency[i]).filter(|&j| j > i && j < n) {
+            graph.add_edge(i, j);
+        }
+    }
+    GraphInForce { epoch: g.epoch, graph, resources: g.resources[..n].to_vec(), alive: g.alive }
+}
+
+fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    let mut shell = ProcessShell::start(&args.common, &format!("agent-{}", args.robot))?;
+    let s = shell.scenario.clone();
+    if args.robot == 0 || args.robot > s.robot_count() {
+        return Err(format!("--robot {} is not in the scenario's team 1..={}", args.robot, s.robot_count()).into());
+    }
+    let me = args.robot - 1;
+    let mut core = AgentCore::new(&s, me)?;
+    let ctx = shell.ctx.clone();
+    let mut share_out = Outbox::<SharedMeasurement>::create(&shell.node, &shell.names, &ctx)?;
+    let mut command_out = Outbox::<VelocityCommand>::create(&shell.node, &shell.names, &ctx)?;
+    let mut status_out = Outbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
+    let mut report_out = Outbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
+    let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
+    let shares_in = Inbox::<SharedMeasurement>::create(&shell.node, &shell.names, &ctx)?;
+    let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
+    let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
+    let _g1 = waitset.attach_notification(ticks_in.listener())?;
+    let _g2 = waitset.attach_notification(shares_in.listener())?;
+    let _g3 = waitset.attach_notification(graphs_in.listener())?;
+    let _g4 = waitset.attach_notification(acks_in.listener())?;
+    let mut records = JsonlWriter::append(&data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot)))?;
+
+    let mut status = Box::new(AgentStatus::zeroed());
+    status.robot = me as u32;
+    status.tick = HELLO_TICK;
+    status.healthy_sensors = core.believed_healthy();
+    status_out.send(&status)?;
+    shell.signal_ready()?;
+
+    // Measurements shared by others, by tick (they may arrive before our own WorldTick).
+    let mut shared: BTreeMap<u64, Vec<Rows>> = BTreeMap::new();
+    let mut share = Box::new(SharedMeasurement::zeroed());
+    let mut deadline_misses = 0u64;
+    loop {
+        let mut tick: Option<Box<WorldTick>> = None;
+        let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
+            graphs_in.drain(&ctx, |g| {
+                core.adopt_graph(graph_in_force(g));
+            });
+            acks_in.drain(&ctx, |a| {
+                if a.robot as usize == me {
+                    core.acknowledge(a.sensor as usize, a.report_id);
+                }
+            });
+            collect_shares(&shares_in, &ctx, me, &core, &mut shared);
+            // Keep the newest tick: in realtime mode an older one is stale.
+            ticks_in.drain(&ctx, |t| {
+                if tick.as_ref().is_none_or(|old| t.tick > old.tick || t.flags & WORLD_TICK_FINAL != 0) {
+                    tick = Some(Box::new(*t));
+                }
+            });
+            tick.is_some()
+        })?;
+        shell.heartbeat();
+        match end {
+            WaitEnd::Terminate => break,
+            WaitEnd::Deadline => {
+                // Re-announce: a world that started after our hello still hears us.
+                status_out.send(&status)?;
+                continue;
+            }
+            WaitEnd::Ready => {}
+        }
+        let Some(w) = tick else { continue };
+        if w.flags & WORLD_TICK_FINAL != 0 {
+            info!("final tick {}: flushing records", w.tick);
+            break;
+        }
+        let t = w.tick;
+        let poses = &w.poses[..s.robot_count()];
+        let mine = &w.readings[me];
+        let own = core.observe_own(t, mine.sensors_with_data, mine.values());
+        share.robot = me as u32;
+        share.tick = t;
+        share.epoch = core.epoch();
+        share.set_rows(own.sensors, &own.values)?;
+        share_out.send(&share)?;
+
+        let expected = core.fused_neighbours(poses);
+        let wait = match shell.args.mode {
+            Mode::Lockstep => shell.deadline(),
+            Mode::Realtime => REALTIME_SHARE_WAIT,
+        };
+        let end = wait_until(&waitset, Instant::now() + wait, || {
+            collect_shares(&shares_in, &ctx, me, &core, &mut shared);
+            let have = shared.get(&t).map(|v| v.iter().fold(0u128, |m, r| m | 1u128 << r.robot)).unwrap_or(0);
+            expected.iter().all(|&j| have & (1u128 << j) != 0)
+        })?;
+        if end == WaitEnd::Terminate {
+            break;
+        }
+        let mut this_tick = shared.remove(&t).unwrap_or_default();
+        shared.retain(|&k, _| k > t);
+        this_tick.retain(|r| expected.contains(&r.robot));
+        this_tick.sort_by_key(|r| r.robot); // fuse in a fixed order: lockstep runs are reproducible
+        if end == WaitEnd::Deadline && shell.args.mode == Mode::Lockstep {
+            deadline_misses += 1;
+            warn!("tick {t}: missing measurements from {:?}", expected.iter().filter(|j| !this_tick.iter().any(|r| r.robot == **j)).map(|j| j + 1).collect::<Vec<_>>());
+        }
+        let out = core.finish_tick(t, poses, &own, &this_tick);
+
+        for r in &out.reports {
+            report_out.send(&FaultReport { robot: me as u32, sensor: r.sensor as u32, detected_tick: r.detected_tick, report_id: r.report_id })?;
+            info!("reported failure of sensor {} (first silent at tick {}), report {}", r.sensor + 1, r.detected_tick, r.report_id);
+        }
+        command_out.send(&VelocityCommand { robot: me as u32, tick: t, v: out.v, omega: out.omega, epoch: core.epoch() })?;
+        status.tick = t;
+        status.epoch = core.epoch();
+        status.healthy_sensors = core.believed_healthy();
+        status.oho = out.oho as u8;
+        status.qp_fallback = (out.mode != ControlMode::Nominal) as u8;
+        status.lambda_min = if out.lambda_min.is_finite() { out.lambda_min } else { 0.0 };
+        status.neighbours_heard = out.neighbours_heard;
+        status.set_estimate(core.estimate().as_slice())?;
+        status.unacked_reports = core.unacked_reports() as u32;
+        status_out.send(&status)?;
+        records.write(&AgentRecord {
+            tick: t,
+            robot: args.robot,
+            epoch: core.epoch(),
+            healthy_sensors: set_members(core.believed_healthy()).map(|k| k + 1).collect(),
+            oho: out.oho,
+            lambda_min: status.lambda_min,
+            estimate: core.estimate().iter().cloned().collect(),
+            neighbours_heard: bits(out.neighbours_heard).map(|j| j + 1).collect(),
+            qp_mode: match out.mode {
+                ControlMode::Nominal => "nominal",
+                ControlMode::FcbfSlack => "fcbf_slack",
+                ControlMode::Stopped => "stopped",
+            }
+            .into(),
+        })?;
+    }
+    records.flush()?;
+    let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), ..Default::default() };
+    for st in [ticks_in.stats(), shares_in.stats(), graphs_in.stats(), acks_in.stats()] {
+        stats.absorb(&st);
+    }
+    stats.write(shell.run_dir())?;
+    Ok(())
+}
+
+/// Files others' shared measurements by tick, dropping ones whose rows do not match their sensors.
+fn collect_shares(inbox: &Inbox<SharedMeasurement>, ctx: &ipc_types::ValidationContext, me: usize, core: &AgentCore, shared: &mut BTreeMap<u64, Vec<Rows>>) {
+    inbox.drain(ctx, |m| {
+        let robot = m.robot as usize;
+        if robot == me || core.rows_for(m.sensors) != m.values().len() {
+            return;
+        }
+        let list = shared.entry(m.tick).or_default();
+        if !list.iter().any(|r| r.robot == robot) {
+            list.push(Rows { robot, sensors: m.sensors, values: m.values().to_vec() });
+        }
+    });
+}

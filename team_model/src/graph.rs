@@ -177,6 +177,16 @@ impl Graph {
     }
 }
 
+/// A ground robot's reference point for communication and control: its body centre moved
+/// `ROBOT_REFERENCE_OFFSET` m along its heading (the Robotarium's single-integrator projection
+/// point). Δ-disk graphs of robots are taken between these points everywhere in resmon.
+pub const ROBOT_REFERENCE_OFFSET: f64 = 0.05;
+
+/// The reference point of a pose (x, y, heading).
+pub fn reference_point(pose: [f64; 3]) -> [f64; 2] {
+    [pose[0] + ROBOT_REFERENCE_OFFSET * pose[2].cos(), pose[1] + ROBOT_REFERENCE_OFFSET * pose[2].sin()]
+}
+
 /// Euclidean distance in the plane.
 pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()

@@ -1,0 +1,170 @@
+//! The run records every process appends to under `RUN_DIR/data/` (JSON lines), from which
+//! `resmon run` assembles `summary.json` and `timeseries.csv`. Ids in records are 1-based.
+
+use serde::{de::DeserializeOwned, Deserialize, Serialize};
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// The world's truth and the tracking system at one tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldRecord {
+    pub tick: u64,
+    pub time_s: f64,
+    pub state: Vec<f64>,
+    /// x, y, heading of every robot.
+    pub poses: Vec<[f64; 3]>,
+}
+
+/// One agent's view at one tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentRecord {
+    pub tick: u64,
+    pub robot: usize,
+    pub epoch: u64,
+    pub healthy_sensors: Vec<usize>,
+    pub oho: bool,
+    pub lambda_min: f64,
+    pub estimate: Vec<f64>,
+    pub neighbours_heard: Vec<usize>,
+    /// "nominal", "fcbf_slack" or "stopped".
+    pub qp_mode: String,
+}
+
+/// One base-station event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum BaseRecord {
+    /// A fault accepted and decided.
+    Fault {
+        tick: u64,
+        robot: usize,
+        sensor: usize,
+        /// "benign", "reconfigured" or "catastrophic".
+        verdict: String,
+        lost_oho: Vec<usize>,
+        added: Vec<[usize; 2]>,
+        removed: Vec<[usize; 2]>,
+        decision_ms: f64,
+        epoch: u64,
+        decided_tick: u64,
+        objective: Option<f64>,
+    },
+    /// Every edge of the desired graph of `epoch` is realised by the poses of `tick`.
+    Assembled { epoch: u64, tick: u64 },
+}
+
+/// Message counters of one process, written when it exits.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProcessStats {
+    pub process: String,
+    pub received: u64,
+    pub invalid: u64,
+    pub dropped: u64,
+    pub deadline_misses: u64,
+    pub qp_fallbacks: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot open {path}: {source}")]
+    Open { path: PathBuf, source: std::io::Error },
+    #[error("cannot write {path}: {source}")]
+    Write { path: PathBuf, source: std::io::Error },
+    #[error("{path}:{line}: {message}")]
+    Parse { path: PathBuf, line: usize, message: String },
+}
+
+/// Appends JSON lines to a file (creating its directory).
+pub struct JsonlWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl JsonlWriter {
+    pub fn append(path: &Path) -> Result<Self, RecordError> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|source| RecordError::Open { path: dir.into(), source })?;
+        }
+        let file = OpenOptions::new().create(true).append(true).open(path).map_err(|source| RecordError::Open { path: path.into(), source })?;
+        Ok(Self { path: path.into(), out: BufWriter::new(file) })
+    }
+
+    pub fn write<T: Serialize>(&mut self, record: &T) -> Result<(), RecordError> {
+        let line = serde_json::to_string(record).map_err(|e| RecordError::Write { path: self.path.clone(), source: e.into() })?;
+        writeln!(self.out, "{line}").map_err(|source| RecordError::Write { path: self.path.clone(), source })
+    }
+
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush().map_err(|source| RecordError::Write { path: self.path.clone(), source })
+    }
+}
+
+/// Reads every record of a JSON-lines file; a malformed line is an error naming it, except a
+/// truncated last line (a process killed mid-write), which is skipped.
+pub fn read_jsonl<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError> {
+    let file = File::open(path).map_err(|source| RecordError::Open { path: path.into(), source })?;
+    let lines: Vec<String> = BufReader::new(file).lines().collect::<Result<_, _>>().map_err(|source| RecordError::Open { path: path.into(), source })?;
+    let mut out = Vec::with_capacity(lines.len());
+    for (i, line) in lines.iter().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(line) {
+            Ok(r) => out.push(r),
+            Err(_) if i + 1 == lines.len() => break,
+            Err(e) => return Err(RecordError::Parse { path: path.into(), line: i + 1, message: e.to_string() }),
+        }
+    }
+    Ok(out)
+}
+
+/// `RUN_DIR/data/<name>`.
+pub fn data_path(run_dir: &Path, name: &str) -> PathBuf {
+    run_dir.join("data").join(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_truncated_tail() {
+        let dir = std::env::temp_dir().join(format!("resmon-records-{}", std::process::id()));
+        let path = dir.join("data/base.jsonl");
+        let _ = std::fs::remove_file(&path);
+        let mut w = JsonlWriter::append(&path).unwrap();
+        let rec = BaseRecord::Assembled { epoch: 2, tick: 190 };
+        w.write(&rec).unwrap();
+        w.write(&BaseRecord::Assembled { epoch: 3, tick: 500 }).unwrap();
+        w.flush().unwrap();
+        std::fs::OpenOptions::new().append(true).open(&path).unwrap().write_all(b"{\"kind\":\"assem").unwrap();
+        let back: Vec<BaseRecord> = read_jsonl(&path).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[0], rec);
+        // A malformed line in the middle is an error naming the line.
+        std::fs::write(&path, "{\"kind\":\"assembled\",\"epoch\":1,\"tick\":2}\nnot json\n{\"kind\":\"assembled\",\"epoch\":1,\"tick\":2}\n").unwrap();
+        let err = read_jsonl::<BaseRecord>(&path).unwrap_err().to_string();
+        assert!(err.contains(":2:"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+impl ProcessStats {
+    /// Adds one inbox's counters.
+    pub fn absorb(&mut self, s: &crate::transport::InboxStats) {
+        self.received += s.received;
+        self.invalid += s.invalid;
+        self.dropped += s.receive_errors;
+    }
+
+    /// Writes `RUN_DIR/data/<process>.stats.json`.
+    pub fn write(&self, run_dir: &Path) -> Result<(), RecordError> {
+        let path = data_path(run_dir, &format!("{}.stats.json", self.process));
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|source| RecordError::Open { path: dir.into(), source })?;
+        }
+        let text = serde_json::to_string_pretty(self).unwrap_or_default();
+        std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })
+    }
+}

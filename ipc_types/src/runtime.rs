@@ -1,0 +1,185 @@
+//! What every resmon process shares around its loop: the common command line, the scenario and
+//! its validation context, the iceoryx2 node under the run's prefix, readiness and heartbeat files
+//! for the supervisor, waiting on a WaitSet with a deadline, and logging.
+
+use crate::services::{iceoryx2_config, ServiceNames};
+use crate::transport::{create_node, IpcError};
+use crate::validate::ValidationContext;
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use team_model::Scenario;
+
+/// How the world advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// A tick ends when every live process has answered it (or a deadline passed): reproducible.
+    Lockstep,
+    /// 1/dt ticks per second of wall time (30 Hz for the paper).
+    Realtime,
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        })
+    }
+}
+
+/// The arguments every resmon process takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// The run's scenario (TOML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// The run directory: records go to RUN_DIR/data/.
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// The run's service prefix (isolates runs from each other).
+    #[arg(long)]
+    pub prefix: String,
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
+    /// Lockstep: how long to wait for one tick's inputs before going on without them.
+    #[arg(long, default_value_t = 2000)]
+    pub deadline_ms: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ShellError {
+    #[error("{0}")]
+    Scenario(#[from] team_model::ScenarioError),
+    #[error("invalid --prefix: {0}")]
+    Prefix(#[from] crate::services::ConfigError),
+    #[error("{0}")]
+    Names(#[from] crate::services::PrefixError),
+    #[error("scenario does not fit the wire format: {0}")]
+    Context(#[from] crate::validate::ContextError),
+    #[error("{0}")]
+    Ipc(#[from] IpcError),
+    #[error("cannot write {path}: {source}")]
+    File { path: PathBuf, source: std::io::Error },
+}
+
+/// A started process: everything its loop needs.
+pub struct ProcessShell {
+    pub args: CommonArgs,
+    pub scenario: Scenario,
+    pub names: ServiceNames,
+    pub config: Config,
+    pub node: Node<ipc::Service>,
+    pub ctx: ValidationContext,
+    heartbeat_file: Option<PathBuf>,
+    last_heartbeat: Option<Instant>,
+}
+
+/// The validation context of a scenario: team size, catalogue, state, exact rows per sensor.
+pub fn validation_context(s: &Scenario) -> Result<ValidationContext, crate::validate::ContextError> {
+    let rows: Vec<u32> = (0..s.team.sensor_count()).map(|k| s.team.sensor_matrix(k).nrows() as u32).collect();
+    ValidationContext::new(s.robot_count() as u32, s.team.sensor_count() as u32, s.team.state_dim() as u32, crate::MAX_ROWS_PER_ROBOT as u32)?
+        .with_rows_per_sensor(&rows)
+}
+
+impl ProcessShell {
+    /// Loads the scenario and opens an iceoryx2 node named `node_name` under the run's prefix.
+    pub fn start(args: &CommonArgs, node_name: &str) -> Result<Self, ShellError> {
+        let scenario = Scenario::load(&args.scenario)?;
+        let config = iceoryx2_config(&args.prefix, scenario.robot_count() as u32)?;
+        let names = ServiceNames::new(&args.prefix)?;
+        let ctx = validation_context(&scenario)?;
+        let node = create_node(&config, node_name)?;
+        Ok(Self {
+            args: args.clone(),
+            scenario,
+            names,
+            config,
+            node,
+            ctx,
+            heartbeat_file: std::env::var_os("RESMON_HEARTBEAT_FILE").map(PathBuf::from),
+            last_heartbeat: None,
+        })
+    }
+
+    /// Tells the supervisor the process is ready (creates `$RESMON_READY_FILE`, if set).
+    pub fn signal_ready(&mut self) -> Result<(), ShellError> {
+        if let Some(path) = std::env::var_os("RESMON_READY_FILE").map(PathBuf::from) {
+            touch(&path)?;
+        }
+        self.heartbeat();
+        Ok(())
+    }
+
+    /// Touches `$RESMON_HEARTBEAT_FILE` (at most every 200 ms) so the supervisor sees liveness.
+    pub fn heartbeat(&mut self) {
+        if let Some(path) = &self.heartbeat_file {
+            if self.last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(200)) {
+                let _ = touch(path);
+                self.last_heartbeat = Some(Instant::now());
+            }
+        }
+    }
+
+    /// The lockstep per-tick deadline.
+    pub fn deadline(&self) -> Duration {
+        Duration::from_millis(self.args.deadline_ms)
+    }
+
+    pub fn run_dir(&self) -> &Path {
+        &self.args.run_dir
+    }
+}
+
+fn touch(path: &Path) -> Result<(), ShellError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|source| ShellError::File { path: dir.into(), source })?;
+    }
+    std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
+        .and_then(|f| f.set_modified(std::time::SystemTime::now()))
+        .map_err(|source| ShellError::File { path: path.into(), source })
+}
+
+/// Why a wait ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitEnd {
+    /// The condition holds.
+    Ready,
+    /// The deadline passed first.
+    Deadline,
+    /// SIGTERM or SIGINT: shut down.
+    Terminate,
+}
+
+/// Blocks on `waitset` until `ready()` holds, `deadline` passes or a termination signal arrives.
+/// `ready` is called first and after every wake-up; it should drain the inboxes it looks at.
+pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
+    loop {
+        if ready() {
+            return Ok(WaitEnd::Ready);
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(WaitEnd::Deadline);
+        }
+        let result = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, deadline - now)
+            .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "wait", source: Box::new(e) })?;
+        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            return Ok(WaitEnd::Terminate);
+        }
+    }
+}
+
+/// Logs to stderr (the supervisor files it under RUN_DIR/logs/), level from RUST_LOG (default info).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+}
