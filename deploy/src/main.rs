@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::cmd_model;
+use deploy::{cmd_model, cmd_run};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -15,12 +15,15 @@ struct Cli {
 enum Command {
     /// Print the team model of a scenario: sensor Gramians, observable sensor sets, one-hop observability.
     Model(cmd_model::ModelArgs),
+    /// Run the experiment: world, one agent per robot and the base station as separate processes.
+    Run(cmd_run::RunArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<String, Box<dyn std::error::Error>> = match &cli.command {
         Command::Model(args) => cmd_model::run(args).map_err(Into::into),
+        Command::Run(args) => cmd_run::run(args).map(|(summary, dir)| cmd_run::final_line(&summary, &dir) + "\n").map_err(Into::into),
     };
     match result {
         Ok(text) => {

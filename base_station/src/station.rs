@@ -1,0 +1,219 @@
+//! The base station's logic, free of IPC: accepting fault reports (each fault applied once),
+//! deciding with a planner policy, tracking the assembly of the desired graph from the robots'
+//! poses, and the desired-graph message. The `base_station` process is a thin shell around it.
+
+use crate::planner::{plan, PlanRequest, PlanStatus, Policy};
+use ipc_types::records::BaseRecord;
+use ipc_types::{DesiredGraph, Phase, Verdict};
+use std::collections::BTreeSet;
+use team_model::graph::{distance, reference_point};
+use team_model::sensors::SensorSet;
+use team_model::{Graph, Scenario, TeamModel};
+
+/// A fault as reported by an agent (0-based robot and sensor).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Fault {
+    pub detected_tick: u64,
+    pub robot: usize,
+    pub sensor: usize,
+}
+
+pub struct StationCore {
+    model: TeamModel,
+    delta: f64,
+    policy: Policy,
+    resources: Vec<SensorSet>,
+    graph: Graph,
+    alive: u128,
+    epoch: u64,
+    applied: BTreeSet<(usize, usize)>,
+    /// Epoch whose edges are not all realised yet.
+    assembling: Option<u64>,
+    last_verdict: Verdict,
+}
+
+impl StationCore {
+    /// Starts from the scenario's initial graph and Γ, as epoch 1.
+    pub fn new(s: &Scenario, policy: Policy) -> Self {
+        let n = s.robot_count();
+        Self {
+            model: s.team.clone(),
+            delta: s.file.team.communication_range,
+            policy,
+            resources: s.initial_resources.clone(),
+            graph: s.initial_graph.clone(),
+            alive: if n >= 128 { u128::MAX } else { (1u128 << n) - 1 },
+            epoch: 1,
+            applied: BTreeSet::new(),
+            assembling: None,
+            last_verdict: Verdict::None,
+        }
+    }
+
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    pub fn resources(&self) -> &[SensorSet] {
+        &self.resources
+    }
+
+    /// Whether this fault is new (false for a duplicate report of an applied fault).
+    pub fn is_new(&self, f: &Fault) -> bool {
+        !self.applied.contains(&(f.robot, f.sensor))
+    }
+
+    /// Applies a new fault to Γ and decides the new graph; returns the record of the decision,
+    /// or `None` for a duplicate.
+    pub fn decide(&mut self, f: Fault, decided_tick: u64, poses: &[[f64; 3]]) -> Option<BaseRecord> {
+        if !self.applied.insert((f.robot, f.sensor)) {
+            return None;
+        }
+        self.resources[f.robot] &= !(1 << f.sensor);
+        let positions: Vec<[f64; 2]> = poses.iter().map(|p| reference_point(*p)).collect();
+        let mut req = PlanRequest::new(&self.model, &self.resources, &self.graph);
+        req.alive = Some(self.alive);
+        req.faulty_robot = Some(f.robot);
+        req.positions = (positions.len() == self.graph.n()).then_some(&positions[..]);
+        let started = std::time::Instant::now();
+        let outcome = plan(&req, &self.policy);
+        let decision_ms = started.elapsed().as_secs_f64() * 1e3;
+        let one_based = |e: &[(usize, usize)]| e.iter().map(|&(i, j)| [i + 1, j + 1]).collect::<Vec<_>>();
+        let (verdict, lost, added, removed, objective) = match outcome {
+            Ok(o) => {
+                let verdict = match o.status {
+                    PlanStatus::Unchanged => Verdict::Benign,
+                    PlanStatus::Reconfigured => Verdict::Reconfigured,
+                    PlanStatus::Infeasible => Verdict::Catastrophic,
+                };
+                if o.status == PlanStatus::Reconfigured {
+                    self.graph = o.graph.clone();
+                }
+                (verdict, o.lost_oho.iter().map(|i| i + 1).collect(), one_based(&o.added), one_based(&o.removed), o.objective)
+            }
+            Err(e) => {
+                tracing::error!("planner refused the decision: {e}");
+                (Verdict::Catastrophic, vec![], vec![], vec![], None)
+            }
+        };
+        // Γ changed in every case, so every fault starts a new epoch.
+        self.epoch += 1;
+        self.last_verdict = verdict;
+        if verdict == Verdict::Reconfigured {
+            self.assembling = Some(self.epoch);
+        }
+        Some(BaseRecord::Fault {
+            tick: f.detected_tick,
+            robot: f.robot + 1,
+            sensor: f.sensor + 1,
+            verdict: verdict_name(verdict).into(),
+            lost_oho: lost,
+            added,
+            removed,
+            decision_ms,
+            epoch: self.epoch,
+            decided_tick,
+            objective,
+        })
+    }
+
+    /// Whether every edge of the desired graph between alive robots is realised at these poses.
+    pub fn realised(&self, poses: &[[f64; 3]]) -> bool {
+        self.graph.edges().iter().filter(|(i, j)| self.alive & (1u128 << i) != 0 && self.alive & (1u128 << j) != 0).all(|&(i, j)| {
+            i < poses.len() && j < poses.len() && distance(reference_point(poses[i]), reference_point(poses[j])) <= self.delta
+        })
+    }
+
+    /// Records the assembly of the pending epoch once the poses realise it.
+    pub fn check_assembly(&mut self, tick: u64, poses: &[[f64; 3]]) -> Option<BaseRecord> {
+        let epoch = self.assembling?;
+        if !self.realised(poses) {
+            return None;
+        }
+        self.assembling = None;
+        Some(BaseRecord::Assembled { epoch, tick })
+    }
+
+    pub fn phase(&self) -> Phase {
+        if self.assembling.is_some() { Phase::Assembling } else { Phase::Monitoring }
+    }
+
+    /// The desired-graph message for the current state.
+    pub fn message(&self, decided_tick: u64) -> DesiredGraph {
+        let mut m = DesiredGraph::zeroed();
+        m.epoch = self.epoch;
+        m.robot_count = self.graph.n() as u32;
+        for i in 0..self.graph.n() {
+            m.adjacency[i] = self.graph.neighbour_bits(i);
+            m.resources[i] = self.resources[i];
+        }
+        m.alive = self.alive;
+        m.decided_tick = decided_tick;
+        m.phase = self.phase().into();
+        m.last_verdict = self.last_verdict.into();
+        m
+    }
+}
+
+pub fn verdict_name(v: Verdict) -> &'static str {
+    match v {
+        Verdict::None => "none",
+        Verdict::Benign => "benign",
+        Verdict::Reconfigured => "reconfigured",
+        Verdict::Catastrophic => "catastrophic",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper() -> Scenario {
+        Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()
+    }
+
+    #[test]
+    fn paper_faults_are_decided_once_each_with_the_papers_verdicts() {
+        let s = paper();
+        let mut st = StationCore::new(&s, Policy::Exact);
+        let poses = s.initial_poses();
+        let mut verdicts = Vec::new();
+        for (k, (tick, robot, sensor)) in s.failures().into_iter().enumerate() {
+            let f = Fault { detected_tick: tick, robot, sensor };
+            let Some(BaseRecord::Fault { verdict, lost_oho, epoch, .. }) = st.decide(f, tick + 2, &poses) else { panic!("fault {k} not decided") };
+            assert_eq!(epoch, 2 + k as u64);
+            if k == 0 {
+                assert_eq!(lost_oho, vec![8], "failure 1 leaves robot 8 without OHO");
+            }
+            verdicts.push(verdict);
+            assert!(st.decide(f, tick + 12, &poses).is_none(), "a duplicate report is applied once");
+            assert!(s.team.team_oho(st.graph(), st.resources()));
+        }
+        assert_eq!(verdicts, ["reconfigured", "benign", "reconfigured", "benign", "reconfigured", "benign"]);
+        assert_eq!(st.resources(), &s.resources_after_failures(6)[..]);
+    }
+
+    #[test]
+    fn assembly_is_detected_when_the_new_edges_are_in_range() {
+        let s = paper();
+        let mut st = StationCore::new(&s, Policy::Exact);
+        let mut poses = s.initial_poses();
+        let (tick, robot, sensor) = s.failures()[0];
+        st.decide(Fault { detected_tick: tick, robot, sensor }, tick, &poses).unwrap();
+        assert_eq!(st.phase(), Phase::Assembling);
+        assert!(st.check_assembly(tick, &poses).is_none());
+        // Put every robot on one spot-ish cluster: every edge realised.
+        for (i, p) in poses.iter_mut().enumerate() {
+            *p = [0.02 * i as f64, 0.0, 0.0];
+        }
+        assert_eq!(st.check_assembly(tick + 40, &poses), Some(BaseRecord::Assembled { epoch: 2, tick: tick + 40 }));
+        assert_eq!(st.phase(), Phase::Monitoring);
+        let m = st.message(tick + 40);
+        assert_eq!(m.epoch, 2);
+        assert!(m.has_edge(0, 1));
+    }
+}

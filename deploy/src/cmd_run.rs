@@ -1,0 +1,264 @@
+//! `resmon run`: launches the process set (world, one agent per robot, base station) through the
+//! supervisor, shows progress, and assembles `summary.json` and `timeseries.csv`.
+
+use crate::launch::LaunchFile;
+use crate::outputs::{write_outputs, Summary};
+use crate::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
+use ipc_types::records::{data_path, read_jsonl, BaseRecord};
+use ipc_types::runtime::Mode;
+use std::collections::BTreeMap;
+use std::io::{BufRead, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The launch file of the paper experiment (any scenario: agents expand per robot).
+pub const DEFAULT_LAUNCH_TOML: &str = include_str!("../launch/paper.toml");
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Scenario file (TOML); the embedded paper scenario when omitted.
+    pub scenario: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
+    /// Output directory (default: runs/<time>-<pid>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Errors and one final line only.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Launch file (TOML); the embedded one when omitted.
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Directory of the process binaries; default: the directory of this executable.
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Service prefix of the run (default: unique per run).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Scenario(#[from] team_model::ScenarioError),
+    #[error("launch file: {0}")]
+    Launch(#[from] crate::launch::LaunchError),
+    #[error("supervisor: {0}")]
+    Supervisor(#[from] crate::supervisor::SupervisorError),
+    #[error("{0}")]
+    Prefix(#[from] ipc_types::PrefixError),
+    #[error("{what}: {source}")]
+    Io { what: String, source: std::io::Error },
+    #[error("outputs: {0}")]
+    Outputs(String),
+    #[error("the run failed: {0}")]
+    Failed(String),
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// A run prefix unique on this host: pid and clock.
+pub fn unique_prefix() -> String {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+    format!("r{}x{}", std::process::id(), nanos % 1_000_000_000_000)
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> RunError {
+    let what = what.into();
+    move |source| RunError::Io { what, source }
+}
+
+/// Removes the shared-memory and iceoryx2 files left under the run's prefix (a crashed process's
+/// leftovers and the per-prefix management segment).
+pub fn remove_run_files(prefix: &str) -> usize {
+    let Ok(file_prefix) = ipc_types::iceoryx2_file_prefix(prefix) else { return 0 };
+    let mut removed = 0;
+    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
+        removed += remove_matching(dir, &file_prefix);
+    }
+    removed
+}
+
+fn remove_matching(dir: &Path, file_prefix: &str) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let path = e.path();
+        let name = e.file_name().to_string_lossy().to_string();
+        if path.is_dir() {
+            removed += remove_matching(&path, file_prefix);
+        } else if name.starts_with(file_prefix) && std::fs::remove_file(&path).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Runs the experiment; returns the summary and the supervisor's report.
+pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
+    let scenario = crate::scenarios::load_scenario(args.scenario.as_deref())?;
+    let launch = match &args.launch {
+        Some(p) => LaunchFile::load(p)?,
+        None => LaunchFile::from_toml_str(DEFAULT_LAUNCH_TOML)?,
+    };
+    let run_dir = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+            PathBuf::from("runs").join(format!("{secs}-{}", std::process::id()))
+        }
+    };
+    // A fresh data directory: records are appended, so a reused --out must not mix runs.
+    let _ = std::fs::remove_dir_all(data_path(&run_dir, ""));
+    std::fs::create_dir_all(&run_dir).map_err(io(format!("cannot create {}", run_dir.display())))?;
+    let run_dir = run_dir.canonicalize().map_err(io(format!("cannot resolve {}", run_dir.display())))?;
+    let scenario_path = run_dir.join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml()).map_err(io("cannot write scenario.toml"))?;
+    let prefix = args.prefix.clone().unwrap_or_else(unique_prefix);
+    ipc_types::validate_run_prefix(&prefix)?;
+    // Stale resources of dead processes under this prefix (a reused --prefix after a crash).
+    if let Ok(config) = ipc_types::iceoryx2_config(&prefix, scenario.robot_count() as u32) {
+        let _ = ipc_types::cleanup_stale_resources(&config);
+    }
+
+    let vars: BTreeMap<String, String> = [
+        ("scenario", scenario_path.display().to_string()),
+        ("run_dir", run_dir.display().to_string()),
+        ("prefix", prefix.clone()),
+        ("mode", args.mode.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let ids: Vec<u32> = (1..=scenario.robot_count() as u32).collect();
+    let specs = launch.expand(&vars, &ids)?;
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from(".")),
+    };
+    install_signal_handlers()?;
+    let options = SupervisorOptions::from_settings(&launch.supervisor, &run_dir)?.with_bin_dir(bin_dir);
+    let mut handle = Supervisor::start(specs, options)?;
+    if !args.quiet {
+        println!("resmon run: {} robots, {} ticks, {} mode, outputs in {}", scenario.robot_count(), scenario.file.team.ticks, args.mode, run_dir.display());
+    }
+
+    // Progress until the world finishes (or the supervisor gives up / a signal arrives).
+    let mut progress = Progress::new(&run_dir, scenario.file.team.ticks, !args.quiet);
+    handle.wait_until(None, |status| {
+        progress.update();
+        signal_received() || status.failed || status.process("world").is_some_and(|p| p.clean_exits > 0 || p.gave_up || p.state == ProcessState::Exited)
+    });
+    // Agents and the base station exit on the world's final tick; give them time to flush.
+    handle.wait_until(Some(Duration::from_secs(10)), |status| status.processes.iter().all(|p| matches!(p.state, ProcessState::Exited | ProcessState::GaveUp | ProcessState::Stopped)));
+    let report = handle.shutdown()?;
+    progress.update();
+    progress.finish();
+    remove_run_files(&prefix);
+    if signal_received() {
+        return Err(RunError::Interrupted);
+    }
+    check_report(&report)?;
+    let summary = write_outputs(&run_dir, &scenario).map_err(RunError::Outputs)?;
+    Ok((summary, run_dir))
+}
+
+fn check_report(report: &SupervisorReport) -> Result<(), RunError> {
+    let world_ok = report.process("world").is_some_and(|p| p.last_exit.as_ref().is_some_and(|e| e.success()));
+    if report.failed || !world_ok {
+        let failed: Vec<String> = report
+            .processes
+            .iter()
+            .filter(|p| p.gave_up || (p.critical && p.last_failure.is_some()))
+            .map(|p| format!("{} ({})", p.name, p.last_failure.as_ref().map(|f| format!("{f:?}")).unwrap_or_else(|| "no clean exit".into())))
+            .collect();
+        return Err(RunError::Failed(if failed.is_empty() { "the world did not finish".into() } else { failed.join(", ") }));
+    }
+    Ok(())
+}
+
+/// The one line `resmon run` ends with.
+pub fn final_line(s: &Summary, run_dir: &Path) -> String {
+    let reconf = s.faults.iter().filter(|f| f.verdict == "reconfigured").count();
+    let assembled = s.faults.iter().filter(|f| f.assembled_tick.is_some()).count();
+    format!(
+        "resmon run: {} ticks, {} faults ({} reconfigured, {} assembled), team OHO at the end: {}, {} deadline misses, {} invalid messages; outputs in {}",
+        s.ticks,
+        s.faults.len(),
+        reconf,
+        assembled,
+        if s.final_team_oho { "yes" } else { "no" },
+        s.deadline_misses,
+        s.invalid_messages,
+        run_dir.display()
+    )
+}
+
+/// Follows the world's and the base station's records to show progress.
+struct Progress {
+    run_dir: PathBuf,
+    ticks: u64,
+    show: bool,
+    tty: bool,
+    world_offset: u64,
+    ticks_seen: u64,
+    faults_seen: usize,
+    last_print: Instant,
+}
+
+impl Progress {
+    fn new(run_dir: &Path, ticks: u64, show: bool) -> Self {
+        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world_offset: 0, ticks_seen: 0, faults_seen: 0, last_print: Instant::now() }
+    }
+
+    fn update(&mut self) {
+        if !self.show || self.last_print.elapsed() < Duration::from_millis(250) {
+            return;
+        }
+        self.last_print = Instant::now();
+        if let Ok(mut f) = std::fs::File::open(data_path(&self.run_dir, "world.jsonl")) {
+            use std::io::Seek;
+            if f.seek(std::io::SeekFrom::Start(self.world_offset)).is_ok() {
+                let mut reader = std::io::BufReader::new(f);
+                let mut line = String::new();
+                while let Ok(n) = reader.read_line(&mut line) {
+                    if n == 0 || !line.ends_with('\n') {
+                        break;
+                    }
+                    self.world_offset += n as u64;
+                    self.ticks_seen += 1;
+                    line.clear();
+                }
+            }
+        }
+        if let Ok(records) = read_jsonl::<BaseRecord>(&data_path(&self.run_dir, "base.jsonl")) {
+            let faults: Vec<&BaseRecord> = records.iter().filter(|r| matches!(r, BaseRecord::Fault { .. })).collect();
+            for r in &faults[self.faults_seen.min(faults.len())..] {
+                if let BaseRecord::Fault { tick, robot, sensor, verdict, added, .. } = r {
+                    self.clear_line();
+                    println!("  tick {tick}: robot {robot} lost sensor {sensor}: {verdict}{}", if added.is_empty() { String::new() } else { format!(", new edges {added:?}") });
+                }
+            }
+            self.faults_seen = faults.len();
+        }
+        let line = format!("  tick {}/{}", self.ticks_seen, self.ticks);
+        if self.tty {
+            print!("\r{line}");
+            let _ = std::io::stdout().flush();
+        } else if self.ticks_seen > 0 && self.ticks_seen % 150 == 0 {
+            println!("{line}");
+        }
+    }
+
+    fn clear_line(&self) {
+        if self.tty {
+            print!("\r\x1b[2K");
+        }
+    }
+
+    fn finish(&self) {
+        if self.show && self.tty {
+            println!();
+        }
+    }
+}

@@ -1,0 +1,259 @@
+//! Assembles a run's outputs from the records its processes wrote under `RUN_DIR/data/`:
+//! `summary.json` (the documented schema users script against) and `timeseries.csv`
+//! (the data behind the paper's Figs. 5–7). Pure functions of the records.
+
+use ipc_types::records::{data_path, read_jsonl, AgentRecord, BaseRecord, ProcessStats, RecordError, WorldRecord};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use team_model::sensors::set_members;
+use team_model::Scenario;
+
+/// One fault of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultSummary {
+    pub tick: u64,
+    pub robot: usize,
+    pub sensor: usize,
+    pub verdict: String,
+    pub lost_oho: Vec<usize>,
+    pub added: Vec<[usize; 2]>,
+    pub removed: Vec<[usize; 2]>,
+    /// Wall-clock planning time: the one field of the summary that differs between identical runs.
+    pub decision_ms: f64,
+    pub epoch: u64,
+    pub objective: Option<f64>,
+    pub assembled_tick: Option<u64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotSummary {
+    pub id: usize,
+    pub mean_error_before_first_fault: Option<f64>,
+    pub mean_error_after_last_assembly: Option<f64>,
+}
+
+/// `summary.json` (ids 1-based, edges [i, j] with i < j, sorted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub ticks: u64,
+    pub faults: Vec<FaultSummary>,
+    pub final_edges: Vec<[usize; 2]>,
+    pub final_resources: Vec<Vec<usize>>,
+    pub final_team_oho: bool,
+    pub robots: Vec<RobotSummary>,
+    pub dropped_messages: u64,
+    pub invalid_messages: u64,
+    pub qp_fallbacks: u64,
+    pub deadline_misses: u64,
+}
+
+/// Everything a run recorded.
+pub struct RunRecords {
+    pub world: Vec<WorldRecord>,
+    pub agents: Vec<Vec<AgentRecord>>,
+    pub base: Vec<BaseRecord>,
+    pub stats: Vec<ProcessStats>,
+}
+
+/// Reads the records of a run of scenario `s`; a missing agent or stats file counts as empty.
+pub fn read_records(run_dir: &Path, s: &Scenario) -> Result<RunRecords, RecordError> {
+    let optional = |name: &str| -> Result<Option<std::path::PathBuf>, RecordError> {
+        let p = data_path(run_dir, name);
+        Ok(p.exists().then_some(p))
+    };
+    let world = read_jsonl(&data_path(run_dir, "world.jsonl"))?;
+    let base = match optional("base.jsonl")? {
+        Some(p) => read_jsonl(&p)?,
+        None => Vec::new(),
+    };
+    let mut agents = Vec::new();
+    for id in 1..=s.robot_count() {
+        agents.push(match optional(&format!("agent-{id}.jsonl"))? {
+            Some(p) => read_jsonl(&p)?,
+            None => Vec::new(),
+        });
+    }
+    let mut stats = Vec::new();
+    let names = std::iter::once("world".to_string()).chain(std::iter::once("base_station".to_string())).chain((1..=s.robot_count()).map(|i| format!("agent-{i}")));
+    for name in names {
+        if let Some(p) = optional(&format!("{name}.stats.json"))? {
+            let text = std::fs::read_to_string(&p).map_err(|source| RecordError::Open { path: p.clone(), source })?;
+            let st: ProcessStats = serde_json::from_str(&text).map_err(|e| RecordError::Parse { path: p.clone(), line: 1, message: e.to_string() })?;
+            stats.push(st);
+        }
+    }
+    Ok(RunRecords { world, agents, base, stats })
+}
+
+/// Mean absolute estimation error per axis (x, y, z over the drones), or over the whole state
+/// (all three the same) for an explicit process.
+pub fn axis_errors(estimate: &[f64], truth: &[f64], drones: Option<usize>) -> [f64; 3] {
+    let n = estimate.len().min(truth.len());
+    match drones {
+        Some(d) if d > 0 && n == 3 * d => {
+            let mut e = [0.0; 3];
+            for k in 0..n {
+                e[k % 3] += (estimate[k] - truth[k]).abs() / d as f64;
+            }
+            e
+        }
+        _ => {
+            let m = (0..n).map(|k| (estimate[k] - truth[k]).abs()).sum::<f64>() / n.max(1) as f64;
+            [m; 3]
+        }
+    }
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, count) = v.fold((0.0, 0usize), |(s, c), x| (s + x, c + 1));
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// Builds the summary of a run.
+pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
+    let truth: BTreeMap<u64, &WorldRecord> = r.world.iter().map(|w| (w.tick, w)).collect();
+    let assembled: Vec<(u64, u64)> = r.base.iter().filter_map(|b| if let BaseRecord::Assembled { epoch, tick } = b { Some((*epoch, *tick)) } else { None }).collect();
+    let mut graph = s.initial_graph.clone();
+    let mut resources = s.initial_resources.clone();
+    let mut faults = Vec::new();
+    for b in &r.base {
+        if let BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, objective, .. } = b {
+            for [i, j] in added {
+                graph.add_edge(i - 1, j - 1);
+            }
+            for [i, j] in removed {
+                graph.remove_edge(i - 1, j - 1);
+            }
+            if let Some(g) = resources.get_mut(robot - 1) {
+                *g &= !(1 << (sensor - 1));
+            }
+            let assembled_tick = if verdict == "reconfigured" { assembled.iter().find(|(e, _)| e >= epoch).map(|(_, t)| *t) } else { None };
+            faults.push(FaultSummary {
+                tick: *tick,
+                robot: *robot,
+                sensor: *sensor,
+                verdict: verdict.clone(),
+                lost_oho: lost_oho.clone(),
+                added: added.clone(),
+                removed: removed.clone(),
+                decision_ms: *decision_ms,
+                epoch: *epoch,
+                objective: *objective,
+                assembled_tick,
+            });
+        }
+    }
+    let first_fault = faults.first().map(|f| f.tick).unwrap_or(u64::MAX);
+    let settled_from = faults.iter().map(|f| f.assembled_tick.unwrap_or(f.tick)).max().unwrap_or(0);
+    let robots = (0..s.robot_count())
+        .map(|i| {
+            let errors: Vec<(u64, f64)> = r.agents[i]
+                .iter()
+                .filter_map(|a| truth.get(&a.tick).map(|w| (a.tick, axis_errors(&a.estimate, &w.state, s.drones).iter().sum::<f64>() / 3.0)))
+                .collect();
+            RobotSummary {
+                id: i + 1,
+                mean_error_before_first_fault: mean(errors.iter().filter(|(t, _)| *t < first_fault).map(|(_, e)| *e)),
+                mean_error_after_last_assembly: mean(errors.iter().filter(|(t, _)| *t >= settled_from).map(|(_, e)| *e)),
+            }
+        })
+        .collect();
+    let total = |f: fn(&ProcessStats) -> u64| r.stats.iter().map(f).sum::<u64>();
+    Summary {
+        ticks: r.world.len() as u64,
+        faults,
+        final_edges: graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect(),
+        final_resources: resources.iter().map(|g| set_members(*g).map(|k| k + 1).collect()).collect(),
+        final_team_oho: s.team.team_oho(&graph, &resources),
+        robots,
+        dropped_messages: total(|p| p.dropped),
+        invalid_messages: total(|p| p.invalid),
+        qp_fallbacks: total(|p| p.qp_fallbacks),
+        deadline_misses: total(|p| p.deadline_misses),
+    }
+}
+
+/// `timeseries.csv`: one row per robot per tick.
+pub fn timeseries_csv(s: &Scenario, r: &RunRecords) -> String {
+    let truth: BTreeMap<u64, &WorldRecord> = r.world.iter().map(|w| (w.tick, w)).collect();
+    let mut rows: Vec<(u64, usize, String)> = Vec::new();
+    for (i, records) in r.agents.iter().enumerate() {
+        for a in records {
+            let Some(w) = truth.get(&a.tick) else { continue };
+            let e = axis_errors(&a.estimate, &w.state, s.drones);
+            let p = w.poses.get(i).copied().unwrap_or([f64::NAN; 3]);
+            rows.push((
+                a.tick,
+                i + 1,
+                format!("{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6},{:.6},{:.6},{}", a.tick, i + 1, a.oho as u8, a.lambda_min, e[0], e[1], e[2], p[0], p[1], p[2], a.neighbours_heard.len()),
+            ));
+        }
+    }
+    // A restarted agent may have recorded a tick twice: keep the last record of each (tick, robot).
+    rows.sort_by_key(|(t, i, _)| (*t, *i));
+    rows.dedup_by(|later, earlier| {
+        let same = later.0 == earlier.0 && later.1 == earlier.1;
+        if same {
+            std::mem::swap(later, earlier);
+        }
+        same
+    });
+    let mut out = String::from("tick,robot,oho,lambda_min,err_x,err_y,err_z,x,y,heading,neighbours_heard\n");
+    for (_, _, line) in rows {
+        let _ = writeln!(out, "{line}");
+    }
+    out
+}
+
+/// Writes `summary.json` and `timeseries.csv` into `run_dir`; returns the summary.
+pub fn write_outputs(run_dir: &Path, s: &Scenario) -> Result<Summary, String> {
+    let records = read_records(run_dir, s).map_err(|e| e.to_string())?;
+    let summary = summarize(s, &records);
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    std::fs::write(run_dir.join("summary.json"), json + "\n").map_err(|e| format!("cannot write summary.json: {e}"))?;
+    std::fs::write(run_dir.join("timeseries.csv"), timeseries_csv(s, &records)).map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_errors_average_over_drones() {
+        let truth = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let est = [1.5, 2.0, 2.0, 4.5, 6.0, 6.0];
+        assert_eq!(axis_errors(&est, &truth, Some(2)), [0.5, 0.5, 0.5]);
+        assert_eq!(axis_errors(&est, &truth, None), [0.5; 3]);
+    }
+
+    #[test]
+    fn summary_replays_decisions_onto_the_initial_graph() {
+        let s = crate::scenarios::load_scenario(None).unwrap();
+        let state = s.initial_state.clone();
+        let world: Vec<WorldRecord> = (0..300).map(|t| WorldRecord { tick: t, time_s: 0.0, state: state.clone(), poses: s.initial_poses() }).collect();
+        let agents = (0..9)
+            .map(|i| {
+                (0..300)
+                    .map(|t| AgentRecord { tick: t, robot: i + 1, epoch: 1, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: state.iter().map(|v| v + if t < 150 { 0.01 } else { 0.02 }).collect(), neighbours_heard: vec![], qp_mode: "nominal".into() })
+                    .collect()
+            })
+            .collect();
+        let base = vec![
+            BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: "reconfigured".into(), lost_oho: vec![8], added: vec![[5, 8]], removed: vec![], decision_ms: 0.1, epoch: 2, decided_tick: 152, objective: Some(1.0) },
+            BaseRecord::Assembled { epoch: 2, tick: 190 },
+        ];
+        let stats = vec![ProcessStats { process: "world".into(), invalid: 2, ..Default::default() }];
+        let sum = summarize(&s, &RunRecords { world, agents, base, stats });
+        assert_eq!(sum.faults[0].assembled_tick, Some(190));
+        assert!(sum.final_edges.contains(&[5, 8]));
+        assert_eq!(sum.final_edges.len(), 20);
+        assert_eq!(sum.final_resources[6], Vec::<usize>::new());
+        assert_eq!(sum.invalid_messages, 2);
+        let r = &sum.robots[0];
+        assert!((r.mean_error_before_first_fault.unwrap() - 0.01).abs() < 1e-12);
+        assert!((r.mean_error_after_last_assembly.unwrap() - 0.02).abs() < 1e-12);
+    }
+}
