@@ -3,3 +3,8 @@
 
 pub mod cmd_model;
 pub mod scenarios;
+pub mod launch;
+pub mod supervisor;
+pub mod cmd_run;
+pub mod outputs;
+pub mod cmd_plan;

@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{cmd_model, cmd_run};
+use deploy::{cmd_model, cmd_plan, cmd_run};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -15,6 +15,8 @@ struct Cli {
 enum Command {
     /// Print the team model of a scenario: sensor Gramians, observable sensor sets, one-hop observability.
     Model(cmd_model::ModelArgs),
+    /// Plan one reconfiguration: a JSON instance, or a scenario's K-th failure; prints one JSON result.
+    Plan(cmd_plan::PlanArgs),
     /// Run the experiment: world, one agent per robot and the base station as separate processes.
     Run(cmd_run::RunArgs),
 }
@@ -23,6 +25,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<String, Box<dyn std::error::Error>> = match &cli.command {
         Command::Model(args) => cmd_model::run(args).map_err(Into::into),
+        Command::Plan(args) => cmd_plan::run(args).map_err(Into::into),
         Command::Run(args) => cmd_run::run(args).map(|(summary, dir)| cmd_run::final_line(&summary, &dir) + "\n").map_err(Into::into),
     };
     match result {

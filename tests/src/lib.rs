@@ -1,2 +1,119 @@
 //! Helpers for the multi-process integration and chaos tests of the resmon process set: each
-//! test isolates itself under a unique service prefix and cleans up every process it starts.
+//! test isolates itself under a unique service prefix and cleans up every process it starts
+//! (and the run's shared-memory files), also when it fails.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// The directory holding the workspace's binaries (`resmon`, `process_sim`, …): the test
+/// executable lives in `<target>/<profile>/deps/`.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf()
+}
+
+/// Path of a workspace binary, with a clear message when it was not built.
+pub fn binary(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(p.exists(), "{} is missing: build the workspace's binaries first (`cargo build --workspace --bins`, which scripts/test.sh does)", p.display());
+    p
+}
+
+/// A service prefix no other test or test run uses.
+pub fn unique_prefix(tag: &str) -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+    format!("t{tag}{}x{}x{}", std::process::id(), COUNTER.fetch_add(1, Ordering::SeqCst), nanos)
+}
+
+/// Files of a run prefix left in shared memory or the iceoryx2 directory.
+pub fn run_files(prefix: &str) -> Vec<PathBuf> {
+    let file_prefix = format!("rsm.{prefix}.");
+    let mut found = Vec::new();
+    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
+        collect(dir, &file_prefix, &mut found);
+    }
+    found
+}
+
+fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            collect(&p, prefix, out);
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            out.push(p);
+        }
+    }
+}
+
+/// A `resmon` child in its own process group; dropping it kills the group and removes the
+/// run's shared-memory files, so a failing test leaves nothing behind.
+pub struct ResmonRun {
+    child: Option<Child>,
+    pub prefix: String,
+    pub out: PathBuf,
+}
+
+impl ResmonRun {
+    /// Starts `resmon run <args> --out OUT --prefix PREFIX --quiet`.
+    pub fn start(out: &Path, args: &[&str]) -> Self {
+        let prefix = unique_prefix("r");
+        let mut cmd = Command::new(binary("resmon"));
+        cmd.arg("run").args(args).arg("--out").arg(out).arg("--prefix").arg(&prefix).arg("--quiet");
+        cmd.env("OPENBLAS_NUM_THREADS", "1").stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+        let child = cmd.spawn().expect("resmon starts");
+        Self { child: Some(child), prefix, out: out.to_path_buf() }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+    }
+
+    /// Waits for the run to end (killing it after `timeout`); returns status, stdout, stderr.
+    pub fn wait(&mut self, timeout: Duration) -> (ExitStatus, String, String) {
+        let mut child = self.child.take().expect("running");
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(_)) = child.try_wait() {
+                break;
+            }
+            if Instant::now() >= deadline {
+                kill_group(child.id());
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let out = child.wait_with_output().expect("resmon output");
+        (out.status, String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    }
+}
+
+fn kill_group(pid: u32) {
+    // SAFETY: plain syscall; a negative pid addresses the process group the child leads.
+    unsafe {
+        libc::kill(-(pid as i32), libc::SIGKILL);
+    }
+}
+
+impl Drop for ResmonRun {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            kill_group(child.id());
+            let _ = child.wait();
+        }
+        for f in run_files(&self.prefix) {
+            let _ = std::fs::remove_file(f);
+        }
+    }
+}
+
+/// Whether a process is alive.
+pub fn pid_alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    unsafe { libc::kill(pid, 0) == 0 }
+}

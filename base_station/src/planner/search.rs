@@ -1,0 +1,728 @@
+//! The structured branch-and-bound shared by the `exact`, `misdp` and `paper` policies.
+//!
+//! It minimises J'(T) = (1/N) Σ_i trace(O_i(T)⁻¹) + Σ_{ε∈T} cost(ε) over sets T of added edges
+//! drawn from a candidate list, |T| ≤ budget, subject to every alive robot being OHO and the
+//! alive robots being connected. Only additions are searched: adding edge (u, v) changes only
+//! O_u += S_v and O_v += S_u (both PSD), trace(X⁻¹) is operator-monotone decreasing and
+//! connectivity and OHO are monotone in the edge set, so removing a previous edge never helps.
+//!
+//! The search tree partitions the feasible sets exactly once:
+//! - at a node where some robot i is not OHO, every feasible superset contains an edge at i whose
+//!   partner brings a sensor type i's neighbourhood lacks ("useful" edge); child t adds the t-th
+//!   useful edge and forbids the earlier ones;
+//! - at a feasible node that is disconnected (only when the base graph is), the same with the
+//!   edges leaving the smallest component;
+//! - at a feasible node with budget left, supersets are enumerated as combinations in the
+//!   candidates' global order (ascending single-edge change of J'), children after the last
+//!   improvement edge only.
+//!
+//! Bounds: per robot, `lb[i][c]` is a lower bound on trace(O_i⁻¹) after at most c new partners
+//! (exact for c = 1 by evaluating every distinct partner sensor set; for c ≥ 2 the larger of the
+//! PSD-majorant bound O_i + Σ_k min(c, n_ik) Θ_k and the convexity bound trace(O⁻¹) − Σ top-c
+//! ⟨O⁻², S_j⟩), infinite when no c partners can make i OHO (exact combinatorial test on sensor
+//! masks). A node's bound combines the robots by a small DP over how the 2·(budget left) new
+//! edge endpoints are shared out (each robot at most budget-left of them): this drops the
+//! requirement that both endpoints of an edge agree, so it is a valid relaxation.
+
+use nalgebra::DMatrix;
+use std::collections::HashMap;
+use team_model::graph::bits;
+use team_model::linalg::trace_of_inverse;
+use team_model::{Graph, SensorSet, TeamModel};
+
+/// A node is pruned when its bound is within this relative distance of the incumbent: the
+/// optimum is proven to this relative tolerance (far below the 1e-9 the tests demand) and ties
+/// between equally good sets are not explored.
+pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
+
+/// Bitset of alive robots among the first `n`.
+pub(crate) fn all_robots(n: usize) -> u128 {
+    if n >= 128 { u128::MAX } else { (1u128 << n) - 1 }
+}
+
+/// Connected components (bitsets) of the graph given by neighbour bitsets, restricted to `alive`.
+pub(crate) fn components(adj: &[u128], alive: u128) -> Vec<u128> {
+    let mut left = alive;
+    let mut comps = Vec::new();
+    while left != 0 {
+        let start = 1u128 << left.trailing_zeros();
+        let mut seen = start;
+        let mut frontier = start;
+        while frontier != 0 {
+            let mut next = 0u128;
+            for i in bits(frontier) {
+                next |= adj[i];
+            }
+            next &= alive;
+            frontier = next & !seen;
+            seen |= next;
+        }
+        comps.push(seen);
+        left &= !seen;
+    }
+    comps
+}
+
+/// Robot-level data of one base graph and one candidate list, with caches shared by every
+/// search over them (the `exact` policy reruns the search with growing budgets).
+pub(crate) struct Evaluator<'a> {
+    model: &'a TeamModel,
+    gamma: &'a [SensorSet],
+    alive: u128,
+    alive_count: usize,
+    base_adj: Vec<u128>,
+    base_disconnected: bool,
+    base_mask: Vec<SensorSet>,
+    base_gramian: Vec<DMatrix<f64>>,
+    /// trace((O_i⁰)⁻¹), infinite when robot i is not OHO in the base graph.
+    base_value: Vec<f64>,
+    /// Candidate edges (u < v), sorted by `key` ascending.
+    cand: Vec<(usize, usize)>,
+    /// Distance cost of each candidate edge, in J units.
+    cost: Vec<f64>,
+    /// N·(change of J') when the edge alone is added to the base graph; −∞ when an endpoint is
+    /// not OHO in the base graph (such edges are always handled as "touched", see `improve`).
+    key: Vec<f64>,
+    /// Candidate edge indices at each robot, ascending.
+    incident: Vec<Vec<usize>>,
+    /// Candidate partners' sensor sets at each robot (with multiplicity).
+    partner_masks: Vec<Vec<SensorSet>>,
+    robot_gramians: HashMap<SensorSet, DMatrix<f64>>,
+    values: HashMap<(usize, Vec<SensorSet>), f64>,
+    min_extra: HashMap<(usize, SensorSet), (Option<usize>, usize)>,
+    /// Number of trace-of-inverse evaluations (Cholesky factorisations) performed.
+    pub factorisations: u64,
+}
+
+impl<'a> Evaluator<'a> {
+    /// `base` must have no edge at a dead robot; `candidates` are non-edges of `base` between
+    /// alive robots; `edge_cost(u, v)` is the distance cost of a new edge in J units (≥ 0).
+    pub(crate) fn new(
+        model: &'a TeamModel,
+        gamma: &'a [SensorSet],
+        base: &Graph,
+        alive: u128,
+        candidates: &[(usize, usize)],
+        edge_cost: &dyn Fn(usize, usize) -> f64,
+    ) -> Self {
+        let n = base.n();
+        let alive = alive & all_robots(n);
+        let base_adj: Vec<u128> = (0..n).map(|i| base.neighbour_bits(i) & alive).collect();
+        let base_disconnected = components(&base_adj, alive).len() > 1;
+        let base_mask: Vec<SensorSet> = (0..n).map(|i| model.neighbourhood_sensors(base, gamma, i)).collect();
+        let mut ev = Self {
+            model,
+            gamma,
+            alive,
+            alive_count: alive.count_ones() as usize,
+            base_adj,
+            base_disconnected,
+            base_mask,
+            base_gramian: Vec::with_capacity(n),
+            base_value: vec![f64::INFINITY; n],
+            cand: Vec::new(),
+            cost: Vec::new(),
+            key: Vec::new(),
+            incident: vec![Vec::new(); n],
+            partner_masks: vec![Vec::new(); n],
+            robot_gramians: HashMap::new(),
+            values: HashMap::new(),
+            min_extra: HashMap::new(),
+            factorisations: 0,
+        };
+        for i in 0..n {
+            let g = if alive & (1u128 << i) != 0 {
+                bits(base.neighbour_bits(i) | (1u128 << i)).fold(DMatrix::zeros(model.state_dim(), model.state_dim()), |acc, j| acc + ev.robot_gramian(gamma[j]))
+            } else {
+                DMatrix::zeros(0, 0)
+            };
+            ev.base_gramian.push(g);
+        }
+        for i in bits(alive) {
+            if model.is_set_observable(ev.base_mask[i]) {
+                ev.factorisations += 1;
+                ev.base_value[i] = trace_of_inverse(&ev.base_gramian[i]).unwrap_or(f64::INFINITY);
+            }
+        }
+        let mut keyed: Vec<(f64, (usize, usize), f64)> = candidates
+            .iter()
+            .map(|&(u, v)| {
+                let (u, v) = (u.min(v), u.max(v));
+                let c = edge_cost(u, v);
+                let key = if ev.base_value[u].is_finite() && ev.base_value[v].is_finite() {
+                    let du = ev.value(u, &[gamma[v]]) - ev.base_value[u];
+                    let dv = ev.value(v, &[gamma[u]]) - ev.base_value[v];
+                    du + dv + ev.alive_count as f64 * c
+                } else {
+                    f64::NEG_INFINITY
+                };
+                (key, (u, v), c)
+            })
+            .collect();
+        keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (idx, (key, (u, v), c)) in keyed.into_iter().enumerate() {
+            ev.cand.push((u, v));
+            ev.cost.push(c);
+            ev.key.push(key);
+            ev.incident[u].push(idx);
+            ev.incident[v].push(idx);
+            ev.partner_masks[u].push(gamma[v]);
+            ev.partner_masks[v].push(gamma[u]);
+        }
+        ev
+    }
+
+    fn robot_gramian(&mut self, mask: SensorSet) -> DMatrix<f64> {
+        let model = self.model;
+        self.robot_gramians.entry(mask).or_insert_with(|| model.robot_gramian(mask)).clone()
+    }
+
+    fn add_robot_gramian(&mut self, m: &mut DMatrix<f64>, mask: SensorSet) {
+        let model = self.model;
+        *m += &*self.robot_gramians.entry(mask).or_insert_with(|| model.robot_gramian(mask));
+    }
+
+    /// trace(O_i⁻¹) with the given new partners' sensor sets (sorted), ∞ when i is not OHO.
+    fn value(&mut self, i: usize, extra: &[SensorSet]) -> f64 {
+        if extra.is_empty() {
+            return self.base_value[i];
+        }
+        let mask = extra.iter().fold(self.base_mask[i], |m, &p| m | p);
+        if !self.model.is_set_observable(mask) {
+            return f64::INFINITY;
+        }
+        let key = (i, extra.to_vec());
+        if let Some(&v) = self.values.get(&key) {
+            return v;
+        }
+        let mut m = self.base_gramian[i].clone();
+        for &p in extra {
+            self.add_robot_gramian(&mut m, p);
+        }
+        self.factorisations += 1;
+        let v = trace_of_inverse(&m).unwrap_or(f64::INFINITY);
+        self.values.insert(key, v);
+        v
+    }
+
+    /// The fewest further candidate partners that make robot i (neighbourhood sensors `mask`)
+    /// OHO, if at most `limit` suffice: breadth-first over unions of partner sensor sets.
+    fn min_extra_partners(&mut self, i: usize, mask: SensorSet, limit: usize) -> Option<usize> {
+        if self.model.is_set_observable(mask) {
+            return Some(0);
+        }
+        if let Some(&(found, searched)) = self.min_extra.get(&(i, mask)) {
+            if found.is_some() || searched >= limit {
+                return found.filter(|&c| c <= limit);
+            }
+        }
+        let mut fresh: Vec<SensorSet> = self.partner_masks[i].iter().map(|p| p & !mask).filter(|&p| p != 0).collect();
+        fresh.sort_unstable();
+        fresh.dedup();
+        let mut level = vec![mask];
+        let mut found = None;
+        for c in 1..=limit.min(self.partner_masks[i].len()) {
+            let mut next: Vec<SensorSet> = level.iter().flat_map(|&m| fresh.iter().map(move |&p| m | p)).filter(|m| level.binary_search(m).is_err()).collect();
+            next.sort_unstable();
+            next.dedup();
+            if next.iter().any(|&m| self.model.is_set_observable(m)) {
+                found = Some(c);
+                break;
+            }
+            if next.is_empty() {
+                break;
+            }
+            level = next;
+        }
+        self.min_extra.insert((i, mask), (found, limit));
+        found
+    }
+
+    /// Per-robot lower bounds `lb[i][c]`, c = 0..=cmax (see the module doc).
+    fn lower_bound_tables(&mut self, cmax: usize) -> Vec<Vec<f64>> {
+        let n = self.base_mask.len();
+        let model = self.model;
+        let mut tables = vec![Vec::new(); n];
+        for i in bits(self.alive) {
+            let partners = self.partner_masks[i].len();
+            let mut lb = vec![self.base_value[i]; cmax + 1];
+            let mut distinct = self.partner_masks[i].clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            // Convexity: trace((O+Δ)⁻¹) ≥ trace(O⁻¹) − ⟨O⁻², Δ⟩; the ⟨O⁻², S_j⟩ of each partner.
+            let mut linear: Vec<f64> = Vec::new();
+            if self.base_value[i].is_finite() && cmax >= 2 {
+                if let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse()) {
+                    let inv_sq = &inv * &inv;
+                    let per_mask: HashMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
+                    linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
+                    linear.sort_by(|a, b| b.total_cmp(a));
+                }
+            }
+            for c in 1..=cmax {
+                if c > partners {
+                    lb[c] = lb[c - 1];
+                    continue;
+                }
+                if self.min_extra_partners(i, self.base_mask[i], c).is_none() {
+                    lb[c] = f64::INFINITY;
+                    continue;
+                }
+                lb[c] = if c == 1 {
+                    distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min) * 1.3
+                } else {
+                    let mut m = self.base_gramian[i].clone();
+                    for k in 0..model.sensor_count() {
+                        let holders = self.partner_masks[i].iter().filter(|&&p| p & (1 << k) != 0).count();
+                        if holders > 0 {
+                            m += model.sensor_gramian(k) * (holders.min(c) as f64);
+                        }
+                    }
+                    self.factorisations += 1;
+                    let majorant = trace_of_inverse(&m).unwrap_or(f64::INFINITY);
+                    let convex = if linear.is_empty() { 0.0 } else { self.base_value[i] - linear.iter().take(c).sum::<f64>() };
+                    majorant.max(convex)
+                };
+            }
+            tables[i] = lb;
+        }
+        tables
+    }
+}
+
+/// What one search found.
+#[derive(Debug, Clone)]
+pub(crate) struct SearchResult {
+    /// Candidate edges of the best set and its J' (J plus distance cost).
+    pub best: Option<(Vec<(usize, usize)>, f64)>,
+    pub nodes: u64,
+    pub proved: bool,
+    /// Incumbent minus the smallest bound of a node left open (0 when proven, ∞ without one).
+    pub gap: f64,
+}
+
+/// Search state: the added edges and every robot's current neighbourhood.
+struct State {
+    added: Vec<usize>,
+    extra: Vec<Vec<SensorSet>>,
+    mask: Vec<SensorSet>,
+    value: Vec<f64>,
+    adj: Vec<u128>,
+    forbidden: Vec<u64>,
+    dist: f64,
+    last_improvement: Option<usize>,
+}
+
+pub(crate) struct Searcher<'e, 'a> {
+    ev: &'e mut Evaluator<'a>,
+    budget: usize,
+    lb: Vec<Vec<f64>>,
+    /// top[s]: root-OHO robots by decreasing gain base − lb[s] (only positive gains).
+    top: Vec<Vec<usize>>,
+    st: State,
+    node_limit: u64,
+    nodes: u64,
+    aborted: bool,
+    open_min: f64,
+    incumbent: f64,
+    best: Option<Vec<usize>>,
+    items: Vec<f64>,
+}
+
+impl<'e, 'a> Searcher<'e, 'a> {
+    pub(crate) fn new(ev: &'e mut Evaluator<'a>, budget: usize, node_limit: u64) -> Self {
+        let lb = ev.lower_bound_tables(budget + 1);
+        let n = ev.base_mask.len();
+        let mut top = vec![Vec::new(); budget + 1];
+        for (s, list) in top.iter_mut().enumerate().skip(1) {
+            let mut robots: Vec<(f64, usize)> = bits(ev.alive)
+                .filter(|&i| ev.base_value[i].is_finite())
+                .map(|i| (ev.base_value[i] - lb[i][s], i))
+                .filter(|&(g, _)| g > 0.0)
+                .collect();
+            robots.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            *list = robots.into_iter().map(|(_, i)| i).collect();
+        }
+        let st = State {
+            added: Vec::new(),
+            extra: vec![Vec::new(); n],
+            mask: ev.base_mask.clone(),
+            value: ev.base_value.clone(),
+            adj: ev.base_adj.clone(),
+            forbidden: vec![0; ev.cand.len().div_ceil(64)],
+            dist: 0.0,
+            last_improvement: None,
+        };
+        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new() }
+    }
+
+    pub(crate) fn run(mut self) -> SearchResult {
+        let root = self.bound(self.budget);
+        if root.is_finite() {
+            self.explore(root, self.budget);
+        }
+        let best = self.best.take().map(|edges| (edges.iter().map(|&e| self.ev.cand[e]).collect(), self.incumbent));
+        let gap = if !self.aborted {
+            0.0
+        } else if self.incumbent.is_finite() {
+            (self.incumbent - self.open_min).max(0.0)
+        } else {
+            f64::INFINITY
+        };
+        SearchResult { best, nodes: self.nodes, proved: !self.aborted, gap }
+    }
+
+    fn threshold(&self) -> f64 {
+        if self.incumbent.is_infinite() {
+            return f64::INFINITY;
+        }
+        self.incumbent - PRUNE_RELATIVE_TOLERANCE * self.incumbent.abs()
+    }
+
+    fn is_forbidden(&self, e: usize) -> bool {
+        self.st.forbidden[e / 64] & (1u64 << (e % 64)) != 0
+    }
+
+    fn set_forbidden(&mut self, e: usize, on: bool) {
+        if on {
+            self.st.forbidden[e / 64] |= 1u64 << (e % 64);
+        } else {
+            self.st.forbidden[e / 64] &= !(1u64 << (e % 64));
+        }
+    }
+
+    fn is_added(&self, e: usize) -> bool {
+        let (u, v) = self.ev.cand[e];
+        self.st.adj[u] & (1u128 << v) != 0
+    }
+
+    fn allowed(&self, e: usize) -> bool {
+        !self.is_forbidden(e) && !self.is_added(e)
+    }
+
+    fn attach(&mut self, i: usize, partner_mask: SensorSet) {
+        let ex = &mut self.st.extra[i];
+        let pos = ex.partition_point(|&p| p <= partner_mask);
+        ex.insert(pos, partner_mask);
+        self.st.mask[i] |= partner_mask;
+        let extra = std::mem::take(&mut self.st.extra[i]);
+        self.st.value[i] = self.ev.value(i, &extra);
+        self.st.extra[i] = extra;
+    }
+
+    fn detach(&mut self, i: usize, partner_mask: SensorSet) {
+        let ex = &mut self.st.extra[i];
+        if let Some(pos) = ex.iter().position(|&p| p == partner_mask) {
+            ex.remove(pos);
+        }
+        let mask = ex.iter().fold(self.ev.base_mask[i], |m, &p| m | p);
+        self.st.mask[i] = mask;
+        let extra = std::mem::take(&mut self.st.extra[i]);
+        self.st.value[i] = self.ev.value(i, &extra);
+        self.st.extra[i] = extra;
+    }
+
+    fn apply(&mut self, e: usize) {
+        let (u, v) = self.ev.cand[e];
+        let gamma = self.ev.gamma;
+        self.st.adj[u] |= 1u128 << v;
+        self.st.adj[v] |= 1u128 << u;
+        self.attach(u, gamma[v]);
+        self.attach(v, gamma[u]);
+        self.st.dist += self.ev.cost[e];
+        self.st.added.push(e);
+    }
+
+    fn undo(&mut self, e: usize) {
+        let (u, v) = self.ev.cand[e];
+        let gamma = self.ev.gamma;
+        self.st.adj[u] &= !(1u128 << v);
+        self.st.adj[v] &= !(1u128 << u);
+        self.detach(u, gamma[v]);
+        self.detach(v, gamma[u]);
+        self.st.dist -= self.ev.cost[e];
+        self.st.added.pop();
+    }
+
+    /// J' of the current set (∞ when some alive robot is not OHO; connectivity not included).
+    fn objective(&self) -> f64 {
+        let sum: f64 = bits(self.ev.alive).map(|i| self.st.value[i]).sum();
+        sum / self.ev.alive_count as f64 + self.st.dist
+    }
+
+    fn lb_at(&self, i: usize, c: usize) -> f64 {
+        self.lb[i][c.min(self.budget + 1)]
+    }
+
+    /// Lower bound on J' of every completion of the current set with at most `remaining` more
+    /// edges (∞ when none can be feasible).
+    fn bound(&mut self, remaining: usize) -> f64 {
+        if self.ev.base_disconnected && components(&self.st.adj, self.ev.alive).len() > remaining + 1 {
+            return f64::INFINITY;
+        }
+        let width = remaining + 1;
+        let slots = 2 * remaining;
+        let mut items = std::mem::take(&mut self.items);
+        items.clear();
+        let mut finite = 0.0;
+        let mut touched_or_lost = 0u128;
+        for i in bits(self.ev.alive) {
+            let t = self.st.extra[i].len();
+            if self.st.value[i].is_infinite() {
+                touched_or_lost |= 1u128 << i;
+                let Some(c) = self.ev.min_extra_partners(i, self.st.mask[i], remaining) else {
+                    self.items = items;
+                    return f64::INFINITY;
+                };
+                for b in 0..width {
+                    items.push(if b < c { f64::INFINITY } else { self.lb_at(i, t + b) });
+                }
+            } else {
+                finite += self.st.value[i];
+                if t > 0 {
+                    touched_or_lost |= 1u128 << i;
+                    for b in 0..width {
+                        items.push(if b == 0 { 0.0 } else { (self.lb_at(i, t + b) - self.st.value[i]).min(0.0) });
+                    }
+                }
+            }
+        }
+        // Untouched OHO robots: for each share s only the `slots` best can matter (exchange argument).
+        let mut chosen = 0u128;
+        for s in 1..width.min(self.top.len()) {
+            let mut taken = 0;
+            for &i in &self.top[s] {
+                if taken == slots {
+                    break;
+                }
+                if touched_or_lost & (1u128 << i) == 0 {
+                    taken += 1;
+                    chosen |= 1u128 << i;
+                }
+            }
+        }
+        for i in bits(chosen) {
+            for b in 0..width {
+                items.push(if b == 0 { 0.0 } else { (self.lb[i][b.min(self.budget + 1)] - self.ev.base_value[i]).min(0.0) });
+            }
+        }
+        let dp = min_sum_allocation(&items, width, slots);
+        self.items = items;
+        (finite + dp) / self.ev.alive_count as f64 + self.st.dist
+    }
+
+    fn explore(&mut self, node_bound: f64, remaining: usize) {
+        self.nodes += 1;
+        if self.aborted || self.nodes > self.node_limit {
+            self.aborted = true;
+            self.open_min = self.open_min.min(node_bound);
+            return;
+        }
+        if let Some(i) = self.most_constrained_lost_robot() {
+            if remaining == 0 {
+                return;
+            }
+            let mask = self.st.mask[i];
+            let gamma = self.ev.gamma;
+            let edges: Vec<usize> = self.ev.incident[i]
+                .iter()
+                .copied()
+                .filter(|&e| self.allowed(e) && {
+                    let (u, v) = self.ev.cand[e];
+                    gamma[if u == i { v } else { u }] & !mask != 0
+                })
+                .collect();
+            self.branch(edges, remaining);
+            return;
+        }
+        let comps = if self.ev.base_disconnected { components(&self.st.adj, self.ev.alive) } else { Vec::new() };
+        if comps.len() > 1 {
+            if remaining == 0 {
+                return;
+            }
+            let Some(&smallest) = comps.iter().min_by_key(|c| c.count_ones()) else { return };
+            let mut edges: Vec<usize> = bits(smallest)
+                .flat_map(|i| self.ev.incident[i].iter().copied())
+                .filter(|&e| {
+                    let (u, v) = self.ev.cand[e];
+                    ((smallest >> u) & 1) != ((smallest >> v) & 1)
+                })
+                .filter(|&e| self.allowed(e))
+                .collect();
+            edges.sort_unstable();
+            edges.dedup();
+            self.branch(edges, remaining);
+            return;
+        }
+        let value = self.objective();
+        if value < self.incumbent {
+            self.incumbent = value;
+            self.best = Some(self.st.added.clone());
+        }
+        if remaining > 0 {
+            self.improve(remaining);
+        }
+    }
+
+    /// The non-OHO alive robot with the fewest useful allowed edges.
+    fn most_constrained_lost_robot(&self) -> Option<usize> {
+        let gamma = self.ev.gamma;
+        bits(self.ev.alive)
+            .filter(|&i| self.st.value[i].is_infinite())
+            .map(|i| {
+                let mask = self.st.mask[i];
+                let useful = self.ev.incident[i]
+                    .iter()
+                    .filter(|&&e| self.allowed(e) && {
+                        let (u, v) = self.ev.cand[e];
+                        gamma[if u == i { v } else { u }] & !mask != 0
+                    })
+                    .count();
+                (useful, i)
+            })
+            .min()
+            .map(|(_, i)| i)
+    }
+
+    /// Children "add edges[t], forbid edges[..t]", best bound first.
+    fn branch(&mut self, edges: Vec<usize>, remaining: usize) {
+        let mut children: Vec<(f64, usize)> = edges
+            .into_iter()
+            .map(|e| {
+                self.apply(e);
+                let b = self.bound(remaining - 1);
+                self.undo(e);
+                (b, e)
+            })
+            .collect();
+        children.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut forbidden_here = Vec::with_capacity(children.len());
+        for (b, e) in children {
+            if b.is_finite() && b < self.threshold() {
+                self.apply(e);
+                self.explore(b, remaining - 1);
+                self.undo(e);
+            }
+            self.set_forbidden(e, true);
+            forbidden_here.push(e);
+        }
+        for e in forbidden_here {
+            self.set_forbidden(e, false);
+        }
+    }
+
+    /// Supersets of a feasible set: combinations in the global candidate order.
+    fn improve(&mut self, remaining: usize) {
+        let n = self.ev.alive_count as f64;
+        let rest = if remaining >= 2 { self.remaining_gain_after_one_more(remaining - 1) } else { 0.0 };
+        let current = self.objective();
+        let start = self.st.last_improvement.map_or(0, |l| l + 1);
+        let saved_last = self.st.last_improvement;
+        let touched: u128 = bits(self.ev.alive).filter(|&i| !self.st.extra[i].is_empty()).fold(0, |m, i| m | (1u128 << i));
+        let is_touched = |e: (usize, usize)| touched & ((1u128 << e.0) | (1u128 << e.1)) != 0;
+        for e in start..self.ev.cand.len() {
+            if !self.allowed(e) || is_touched(self.ev.cand[e]) {
+                continue;
+            }
+            // Untouched edges come in ascending exact change of J': the first too-weak one ends them.
+            if current + self.ev.key[e] / n - rest / n >= self.threshold() {
+                break;
+            }
+            self.try_improvement(e, remaining);
+        }
+        let mut touched_edges: Vec<usize> = bits(touched).flat_map(|i| self.ev.incident[i].iter().copied()).filter(|&e| e >= start).collect();
+        touched_edges.sort_unstable();
+        touched_edges.dedup();
+        for e in touched_edges {
+            if self.allowed(e) {
+                self.try_improvement(e, remaining);
+            }
+        }
+        self.st.last_improvement = saved_last;
+    }
+
+    fn try_improvement(&mut self, e: usize, remaining: usize) {
+        self.apply(e);
+        let saved = self.st.last_improvement;
+        self.st.last_improvement = Some(e);
+        let b = self.bound(remaining - 1);
+        if b < self.threshold() {
+            self.explore(b, remaining - 1);
+        }
+        self.st.last_improvement = saved;
+        self.undo(e);
+    }
+
+    /// Upper bound (numerator units) on what `more` further edges can gain after any one more
+    /// edge: robot i's gain from s of them is at most value_i − lb[i][t_i + 1 + s].
+    fn remaining_gain_after_one_more(&mut self, more: usize) -> f64 {
+        let width = more + 1;
+        let mut items = std::mem::take(&mut self.items);
+        items.clear();
+        for i in bits(self.ev.alive) {
+            let t = self.st.extra[i].len();
+            let v = self.st.value[i];
+            if v - self.lb_at(i, t + 1 + more) <= 0.0 {
+                continue;
+            }
+            for s in 0..width {
+                items.push(if s == 0 { 0.0 } else { (self.lb_at(i, t + 1 + s) - v).min(0.0) });
+            }
+        }
+        let dp = min_sum_allocation(&items, width, 2 * more);
+        self.items = items;
+        -dp
+    }
+}
+
+/// min Σ_i cost_i(b_i) subject to Σ b_i ≤ slots, 0 ≤ b_i < width; `items` holds each cost_i as
+/// `width` consecutive entries (∞ allowed).
+fn min_sum_allocation(items: &[f64], width: usize, slots: usize) -> f64 {
+    let mut dp = vec![f64::INFINITY; slots + 1];
+    dp[0] = 0.0;
+    let mut next = dp.clone();
+    for cost in items.chunks(width) {
+        for (c, slot) in next.iter_mut().enumerate() {
+            let mut best = f64::INFINITY;
+            for (b, &cb) in cost.iter().enumerate().take(c + 1) {
+                let v = dp[c - b] + cb;
+                if v < best {
+                    best = v;
+                }
+            }
+            *slot = best;
+        }
+        std::mem::swap(&mut dp, &mut next);
+    }
+    dp.into_iter().fold(f64::INFINITY, f64::min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn allocation_dp_matches_enumeration() {
+        // Three robots, shares 0..=2, 3 slots.
+        let items = [0.0, -1.0, -1.5, f64::INFINITY, 2.0, 1.0, 0.0, -0.7, -3.0];
+        let mut best = f64::INFINITY;
+        for a in 0..3 {
+            for b in 0..3 {
+                for c in 0..3 {
+                    if a + b + c <= 3 {
+                        best = best.min(items[a] + items[3 + b] + items[6 + c]);
+                    }
+                }
+            }
+        }
+        assert_eq!(min_sum_allocation(&items, 3, 3), best);
+    }
+
+    #[test]
+    fn components_respect_the_alive_mask() {
+        // Path 0-1-2 with 1 dead: two components {0}, {2}; robot 3 isolated.
+        let adj = [0b010, 0b101, 0b010, 0];
+        let comps = components(&adj, 0b1101);
+        assert_eq!(comps, vec![0b0001, 0b0100, 0b1000]);
+    }
+}
