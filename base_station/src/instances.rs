@@ -34,8 +34,6 @@ pub enum InstanceError {
     Unrecoverable { failure: usize },
     #[error("the planner rejected a paper decision: {0}")]
     Planner(String),
-    #[error(transparent)]
-    Solver(#[from] SdpBnbError),
 }
 
 /// A team right after a sensor failure.
@@ -220,23 +218,19 @@ pub fn paper_fault_instances() -> Result<(TeamModel, Vec<PaperDecision>), Instan
     Ok((scenario.team, decisions))
 }
 
-/// The exact policy by enumeration (the reference used to build the paper decisions): Ā itself if
-/// it is team OHO, else the least-J graph among those with the fewest changes (≤ `max_changes`).
-pub fn exact_policy_decision(model: &TeamModel, gamma: &[SensorSet], previous: &Graph, max_changes: usize) -> Option<Result<Graph, SdpBnbError>> {
+/// The exact policy by enumeration, a reference independent of `planner`: Ā itself if it is
+/// connected and team OHO, else the least-J graph among those with the fewest changes; `None` when
+/// no graph within `max_changes` changes is feasible.
+pub fn exact_policy_decision(model: &TeamModel, gamma: &[SensorSet], previous: &Graph, max_changes: usize) -> Result<Option<Graph>, SdpBnbError> {
     if previous.is_connected() && model.team_oho(previous, gamma) {
-        return Some(Ok(previous.clone()));
+        return Ok(Some(previous.clone()));
     }
     for budget in 1..=max_changes {
-        match enumerate_misdp(model, gamma, previous, budget) {
-            Ok(out) => {
-                if let Some(g) = out.graph {
-                    return Some(Ok(g));
-                }
-            }
-            Err(e) => return Some(Err(e)),
+        if let Some(g) = enumerate_misdp(model, gamma, previous, budget)?.graph {
+            return Ok(Some(g));
         }
     }
-    None
+    Ok(None)
 }
 
 #[cfg(test)]

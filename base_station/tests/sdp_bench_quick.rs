@@ -1,9 +1,11 @@
 //! The quick benchmark runs end to end and produces every figure (no speed assertions: speed
-//! belongs to `cargo bench -p base_station --bench planner`).
+//! belongs to `cargo bench -p base_station --bench planner`). Release only: the quick table still
+//! solves paper-size SDPs, ≈10× slower in an unoptimised build.
 
 use base_station::bench::{run_planner_benchmark, Unit};
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --release")]
 fn quick_benchmark_produces_every_figure() {
     let table = run_planner_benchmark(true).expect("benchmark runs");
     assert!(!table.cpu.is_empty() && table.cores >= 1);

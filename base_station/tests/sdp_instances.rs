@@ -51,7 +51,7 @@ fn paper_decisions_follow_the_exact_policy() {
             assert_eq!(d.graph_before, decisions[k - 1].graph_after, "decisions chain");
         }
         assert!(model.team_oho(&d.graph_after, &d.resources) && d.graph_after.is_connected());
-        let reference = exact_policy_decision(&model, &d.resources, &d.graph_before, 3).unwrap().unwrap();
+        let reference = exact_policy_decision(&model, &d.resources, &d.graph_before, 3).unwrap().expect("a graph within 3 changes");
         assert_eq!(d.graph_before.difference(&reference).0.len(), d.graph_before.difference(&d.graph_after).0.len(), "failure {}: change count", d.failure);
         let (j, r) = (model.objective(&d.graph_after, &d.resources).unwrap(), model.objective(&reference, &d.resources).unwrap());
         assert!((j - r).abs() <= 1e-9 * r, "failure {}: planner J {j} vs enumeration {r}", d.failure);
@@ -59,6 +59,7 @@ fn paper_decisions_follow_the_exact_policy() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --release")]
 fn sdp_branch_and_bound_reproduces_the_first_paper_decision() {
     let (model, decisions) = paper_fault_instances().unwrap();
     let d = &decisions[0];

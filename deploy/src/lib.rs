@@ -8,3 +8,4 @@ pub mod supervisor;
 pub mod cmd_run;
 pub mod outputs;
 pub mod cmd_plan;
+pub mod plotting;

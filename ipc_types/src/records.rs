@@ -63,6 +63,47 @@ pub struct ProcessStats {
     pub dropped: u64,
     pub deadline_misses: u64,
     pub qp_fallbacks: u64,
+    /// CPU time the process used (user + system), milliseconds.
+    #[serde(default)]
+    pub cpu_ms: f64,
+    /// Peak resident memory, KiB.
+    #[serde(default)]
+    pub max_rss_kib: u64,
+    /// The world only: wall time of each lockstep tick, from publishing it to every answer.
+    #[serde(default)]
+    pub tick_latency_us: Option<LatencySummary>,
+}
+
+/// Percentiles of a latency sample, microseconds.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    /// Ticks per second of wall time over the whole loop.
+    pub per_second: f64,
+}
+
+impl LatencySummary {
+    /// From raw samples (µs) and the loop's total wall time.
+    pub fn from_samples(mut samples: Vec<f64>, total_s: f64) -> Self {
+        samples.sort_by(|a, b| a.total_cmp(b));
+        let q = |p: f64| samples.get(((samples.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0.0);
+        Self { count: samples.len() as u64, p50_us: q(0.5), p90_us: q(0.9), p99_us: q(0.99), max_us: samples.last().copied().unwrap_or(0.0), per_second: if total_s > 0.0 { samples.len() as f64 / total_s } else { 0.0 } }
+    }
+}
+
+/// (CPU milliseconds, peak RSS KiB) of the calling process, from getrusage(2).
+pub fn own_resource_usage() -> (f64, u64) {
+    // SAFETY: getrusage only writes the struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return (0.0, 0);
+    }
+    let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
+    (ms(u.ru_utime) + ms(u.ru_stime), u.ru_maxrss.max(0) as u64)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -129,6 +170,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn latency_percentiles() {
+        let l = LatencySummary::from_samples((1..=100).map(f64::from).collect(), 2.0);
+        assert_eq!((l.count, l.p50_us, l.p99_us, l.max_us), (100, 51.0, 99.0, 100.0));
+        assert_eq!(l.per_second, 50.0);
+        let (cpu, rss) = own_resource_usage();
+        assert!(cpu > 0.0 && rss > 0);
+    }
+
+    #[test]
     fn round_trip_and_truncated_tail() {
         let dir = std::env::temp_dir().join(format!("resmon-records-{}", std::process::id()));
         let path = dir.join("data/base.jsonl");
@@ -158,13 +208,15 @@ impl ProcessStats {
         self.dropped += s.receive_errors;
     }
 
-    /// Writes `RUN_DIR/data/<process>.stats.json`.
+    /// Writes `RUN_DIR/data/<process>.stats.json`, with the process's CPU time and peak memory.
     pub fn write(&self, run_dir: &Path) -> Result<(), RecordError> {
+        let mut this = self.clone();
+        (this.cpu_ms, this.max_rss_kib) = own_resource_usage();
         let path = data_path(run_dir, &format!("{}.stats.json", self.process));
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|source| RecordError::Open { path: dir.into(), source })?;
         }
-        let text = serde_json::to_string_pretty(self).unwrap_or_default();
+        let text = serde_json::to_string_pretty(&this).unwrap_or_default();
         std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })
     }
 }

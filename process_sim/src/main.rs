@@ -4,7 +4,7 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, JsonlWriter, ProcessStats, WorldRecord};
+use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
 use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL};
 use process_sim::world::World;
@@ -85,7 +85,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut msg = Box::new(WorldTick::zeroed());
     let mut truth = Box::new(WorldTruth::zeroed());
     let started = Instant::now();
+    let mut tick_times_us = Vec::with_capacity(ticks as usize);
     for t in 0..ticks {
+        let tick_started = Instant::now();
         let readings = world.sense();
         fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, 0)?;
         truth.tick = t;
@@ -125,14 +127,17 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             _ => {}
         }
+        tick_times_us.push(tick_started.elapsed().as_secs_f64() * 1e6);
         world.step();
         shell.heartbeat();
     }
+    let loop_s = started.elapsed().as_secs_f64();
     let readings = world.sense();
     fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, WORLD_TICK_FINAL)?;
     tick_out.send(&msg)?;
     records.flush()?;
-    let mut stats = ProcessStats { process: "world".into(), deadline_misses, ..Default::default() };
+    let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
+    let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, ..Default::default() };
     for st in [commands.stats(), statuses.stats(), graphs.stats()] {
         stats.absorb(&st);
     }

@@ -80,18 +80,18 @@ impl Instance {
             return fail("adjacency", format!("has {} rows, expected {robots} (one per robot in resources)", adj_rows.len()));
         }
         let mut adjacency = Graph::empty(robots).map_err(|e| InstanceError { field: "adjacency".into(), message: e.to_string() })?;
-        for i in 0..robots {
-            if adj_rows[i][i] {
+        for (i, row) in adj_rows.iter().enumerate() {
+            if row[i] {
                 return fail(format!("adjacency[{}][{}]", i + 1, i + 1), "must be 0 (no self-loops)");
             }
             for j in i + 1..robots {
-                if adj_rows[i][j] != adj_rows[j][i] {
+                if row[j] != adj_rows[j][i] {
                     return fail(
                         format!("adjacency[{}][{}]", i + 1, j + 1),
-                        format!("is {} but adjacency[{}][{}] is {} (must be symmetric)", adj_rows[i][j] as u8, j + 1, i + 1, adj_rows[j][i] as u8),
+                        format!("is {} but adjacency[{}][{}] is {} (must be symmetric)", row[j] as u8, j + 1, i + 1, adj_rows[j][i] as u8),
                     );
                 }
-                if adj_rows[i][j] {
+                if row[j] {
                     adjacency.add_edge(i, j);
                 }
             }

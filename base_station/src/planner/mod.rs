@@ -323,15 +323,15 @@ fn validate(req: &PlanRequest, policy: &Policy) -> Result<(), PlanError> {
     } else if req.distance_weight > 0.0 {
         return Err(PlanError::MissingPositions);
     }
-    if let Some(f) = req.faulty_robot {
-        if f >= n {
-            return Err(PlanError::FaultyRobot(f + 1, n));
-        }
+    if let Some(f) = req.faulty_robot
+        && f >= n
+    {
+        return Err(PlanError::FaultyRobot(f + 1, n));
     }
-    if let Policy::Paper { epsilon: Some(e) } = policy {
-        if !(e.is_finite() && *e > 0.0) {
-            return Err(PlanError::BadEpsilon(*e));
-        }
+    if let Policy::Paper { epsilon: Some(e) } = policy
+        && !(e.is_finite() && *e > 0.0)
+    {
+        return Err(PlanError::BadEpsilon(*e));
     }
     Ok(())
 }

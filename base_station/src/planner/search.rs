@@ -211,10 +211,10 @@ impl<'a> Evaluator<'a> {
         if self.model.is_set_observable(mask) {
             return Some(0);
         }
-        if let Some(&(found, searched)) = self.min_extra.get(&(i, mask)) {
-            if found.is_some() || searched >= limit {
-                return found.filter(|&c| c <= limit);
-            }
+        if let Some(&(found, searched)) = self.min_extra.get(&(i, mask))
+            && (found.is_some() || searched >= limit)
+        {
+            return found.filter(|&c| c <= limit);
         }
         let mut fresh: Vec<SensorSet> = self.partner_masks[i].iter().map(|p| p & !mask).filter(|&p| p != 0).collect();
         fresh.sort_unstable();
@@ -251,8 +251,11 @@ impl<'a> Evaluator<'a> {
             distinct.dedup();
             // Convexity: trace((O+Δ)⁻¹) ≥ trace(O⁻¹) − ⟨O⁻², Δ⟩; the ⟨O⁻², S_j⟩ of each partner.
             let mut linear: Vec<f64> = Vec::new();
-            if self.base_value[i].is_finite() && cmax >= 2 {
-                if let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse()) {
+            if self.base_value[i].is_finite()
+                && cmax >= 2
+                && let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse())
+            {
+                {
                     let inv_sq = &inv * &inv;
                     let per_mask: HashMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
                     linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
@@ -269,7 +272,7 @@ impl<'a> Evaluator<'a> {
                     continue;
                 }
                 lb[c] = if c == 1 {
-                    distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min) * 1.3
+                    distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min)
                 } else {
                     let mut m = self.base_gramian[i].clone();
                     for k in 0..model.sensor_count() {
