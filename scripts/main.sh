@@ -7,4 +7,5 @@ bash scripts/setup-system.sh
 cargo build --release --workspace --bins
 # clarabel's dense blocks are small: threaded OpenBLAS only adds contention.
 export OPENBLAS_NUM_THREADS=1
-exec target/release/resmon "${@:-model}"
+if [ $# -eq 0 ]; then set -- run; fi
+exec target/release/resmon "$@"

@@ -4,9 +4,9 @@
 //! Tolerances: Clarabel's default gap/feasibility tolerances are 1e-8, so relaxation values are
 //! compared to exact J at 1e-6 relative; B&B optima use rel_gap 1e-7 and are compared at 1e-6.
 
-use base_station::planner::solve_misdp;
+use base_station::planner::{plan, solve_misdp, PlanRequest, PlanStatus, Policy};
 use base_station::sdp_relaxation::{
-    enumerate_misdp, robot_pairs, solve_misdp_by_sdp_branch_and_bound, solve_relaxation, RelaxationOutcome, SdpBnbError,
+    enumerate_misdp, plan_by_sdp_branch_and_bound, robot_pairs, solve_misdp_by_sdp_branch_and_bound, solve_relaxation, RelaxationOutcome, SdpBnbError,
     SdpBnbOptions,
 };
 use nalgebra::DMatrix;
@@ -221,4 +221,35 @@ fn bad_input_is_an_error() {
     assert_eq!(err, SdpBnbError::FixingCount { expected: 36, got: 3 });
     let opts = SdpBnbOptions { rel_gap: f64::NAN, ..SdpBnbOptions::default() };
     assert!(solve_misdp_by_sdp_branch_and_bound(&s.team, &s.initial_resources, &s.initial_graph, 1, &opts).is_err());
+}
+
+#[test]
+fn sdp_exact_policy_matches_the_planner_on_small_instances() {
+    let mut reconfigured = 0;
+    for (name, model, mut gamma, previous) in small_instances() {
+        // Take sensors away until some robot lacks OHO (keeping the team collectively observable).
+        for i in 0..gamma.len() {
+            if !model.team_oho(&previous, &gamma) {
+                break;
+            }
+            let reduced: Vec<SensorSet> = gamma.iter().enumerate().map(|(j, &s)| if j == i { s & (s - 1) } else { s }).collect();
+            if model.collectively_observable(&reduced) {
+                gamma = reduced;
+            }
+        }
+        let planned = plan(&PlanRequest::new(&model, &gamma, &previous), &Policy::Exact).unwrap();
+        let sdp = plan_by_sdp_branch_and_bound(&model, &gamma, &previous, 3, &SdpBnbOptions::default()).unwrap();
+        assert!(sdp.proved_optimal, "{name}");
+        match planned.status {
+            PlanStatus::Unchanged => assert_eq!(sdp.changes, Some(0), "{name}"),
+            PlanStatus::Reconfigured if planned.added.len() <= 3 => {
+                reconfigured += 1;
+                assert_eq!(sdp.changes, Some(planned.added.len()), "{name}: fewest changes");
+                let j = sdp.last.as_ref().and_then(|o| o.objective).unwrap();
+                assert!(rel_diff(j, planned.objective.unwrap()) < RELATIVE, "{name}: SDP {j} vs planner {:?}", planned.objective);
+            }
+            _ => assert_eq!(sdp.changes, None, "{name}: the planner found no graph within 3 changes"),
+        }
+    }
+    assert!(reconfigured >= 2, "too few reconfigurations ({reconfigured}) to mean anything");
 }

@@ -181,5 +181,5 @@ pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready:
 /// Logs to stderr (the supervisor files it under RUN_DIR/logs/), level from RUST_LOG (default info).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())).with_target(false).try_init();
 }

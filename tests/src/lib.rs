@@ -112,8 +112,45 @@ impl Drop for ResmonRun {
     }
 }
 
-/// Whether a process is alive.
+/// Pids of the processes whose command line contains `needle` (e.g. a run's prefix).
+pub fn pids_with_arg(needle: &str) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| c.split(|b| *b == 0).any(|arg| arg == needle.as_bytes()))
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+/// Sends `signal` to a process.
+pub fn signal(pid: u32, signal: i32) {
+    // SAFETY: plain syscall.
+    unsafe {
+        libc::kill(pid as i32, signal);
+    }
+}
+
+/// Waits until the run's world has recorded at least `ticks` ticks.
+pub fn wait_for_ticks(out: &Path, ticks: usize, timeout: Duration) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if let Ok(text) = std::fs::read_to_string(out.join("data/world.jsonl")) {
+            if text.lines().count() >= ticks {
+                return true;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
+}
+
+/// Whether a process is alive (a zombie counts as dead).
 pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: signal 0 only checks for existence.
-    unsafe { libc::kill(pid, 0) == 0 }
+    let alive = unsafe { libc::kill(pid, 0) == 0 };
+    alive && !std::fs::read_to_string(format!("/proc/{pid}/stat")).map(|s| s.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z'))).unwrap_or(true)
 }
