@@ -232,8 +232,11 @@ fn misdp_instance(robots: usize) -> Result<Instance, BenchError> {
     generated(robots, 1)
 }
 
-/// `solve_misdp` for each (N, e); returns ((N, e), median, J) per row.
-fn misdp_rows(sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<Vec<((usize, usize), Duration, Option<f64>)>, BenchError> {
+/// One structured MISDP measurement: (N, e), median time, optimal J.
+type MisdpMedian = ((usize, usize), Duration, Option<f64>);
+
+/// `solve_misdp` for each (N, e); returns each row's (N, e), median and J.
+fn misdp_rows(sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<Vec<MisdpMedian>, BenchError> {
     let mut out = Vec::new();
     for &(robots, budget) in sizes.misdp {
         let inst = misdp_instance(robots)?;
@@ -274,7 +277,7 @@ fn sdp_paper_rows(model: &TeamModel, decisions: &[PaperDecision], exact: &[Durat
 }
 
 /// The SDP B&B on the N = 9 MISDP instances, against `solve_misdp`'s medians.
-fn sdp_misdp_rows(structured: &[((usize, usize), Duration, Option<f64>)], sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<(), BenchError> {
+fn sdp_misdp_rows(structured: &[MisdpMedian], sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<(), BenchError> {
     let opts = SdpBnbOptions::default();
     let inst = misdp_instance(9)?;
     for &budget in sizes.sdp_misdp_budgets {

@@ -5,3 +5,5 @@ pub mod instances;
 pub mod planner;
 pub mod bench;
 pub mod station;
+pub mod study;
+pub mod journal;

@@ -1,11 +1,12 @@
 //! `base_station`: fault handling and planning, a thin shell around
 //! `base_station::station::StationCore` speaking the protocol of docs/protocol.md.
 
+use base_station::journal::{Journal, JournalEntry};
 use base_station::planner::Policy;
 use base_station::station::{Fault, StationCore};
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, JsonlWriter, ProcessStats};
+use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
@@ -20,6 +21,9 @@ struct Args {
     /// Planner policy: exact, paper, misdp:E, greedy or random:S.
     #[arg(long, default_value = "exact")]
     policy: Policy,
+    /// An agent silent this long (wall time) is treated as a lost robot.
+    #[arg(long, default_value_t = 3.0)]
+    robot_lost_grace_s: f64,
 }
 
 /// How long to wait for the next tick before checking again.
@@ -35,6 +39,10 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn bits_u32(mask: u128) -> Vec<u32> {
+    team_model::graph::bits(mask).map(|i| i as u32).collect()
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -53,11 +61,24 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let _g2 = waitset.attach_notification(statuses_in.listener())?;
     let _g3 = waitset.attach_notification(reports_in.listener())?;
     let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "base.jsonl"))?;
+    if !(args.robot_lost_grace_s.is_finite() && args.robot_lost_grace_s > 0.0) {
+        return Err(format!("--robot-lost-grace-s must be positive, got {}", args.robot_lost_grace_s).into());
+    }
+    let grace = Duration::from_secs_f64(args.robot_lost_grace_s);
+
+    // A restarted base station replays its journal, then re-plans a decision that was in flight.
+    let (mut journal, entries) = Journal::open(&data_path(shell.run_dir(), "base.journal"))?;
+    let in_flight = station.restore(&entries);
+    if !entries.is_empty() {
+        info!("replayed {} journal entries: epoch {}, {} decision(s) in flight", entries.len(), station.epoch(), in_flight.len());
+    }
+    let mut pending_decisions = in_flight;
 
     graph_out.send(&station.message(u64::MAX))?;
     shell.signal_ready()?;
     let everyone: u128 = if n >= 128 { u128::MAX } else { (1u128 << n) - 1 };
     let mut deadline_misses = 0u64;
+    let mut last_seen = vec![Instant::now(); n];
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
@@ -83,15 +104,19 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         let t = w.tick;
         // Lockstep: every alive agent's status of this tick; their reports were sent before it.
-        let mut answered = 0u128;
+        // Bit masks: robots whose status of tick t arrived, robots heard from at all.
+        let (mut answered, mut heard) = (0u128, 0u128);
+        let on_status = |m: &AgentStatus, answered: &mut u128, heard: &mut u128| {
+            *heard |= 1u128 << m.robot;
+            if m.tick == t {
+                *answered |= 1u128 << m.robot;
+            }
+        };
+        let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
             let end = wait_until(&waitset, Instant::now() + shell.deadline(), || {
-                statuses_in.drain(&ctx, |m| {
-                    if m.tick == t {
-                        answered |= 1u128 << m.robot;
-                    }
-                });
-                answered & everyone & w.alive == everyone & w.alive
+                statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
+                answered & everyone & alive == everyone & alive
             })?;
             match end {
                 WaitEnd::Terminate => break,
@@ -102,24 +127,57 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 WaitEnd::Ready => {}
             }
         } else {
-            statuses_in.drain(&ctx, |_| {});
+            statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
         }
-        let mut faults = Vec::new();
-        reports_in.drain(&ctx, |r| faults.push((*r, Fault { detected_tick: r.detected_tick, robot: r.robot as usize, sensor: r.sensor as usize })));
-        // Apply in (tick, robot, sensor) order so the decisions do not depend on arrival order.
-        faults.sort_by_key(|(_, f)| *f);
         let poses = &w.poses[..n];
-        for (report, fault) in faults {
+
+        // Lost robots (silent past the grace period) and robots that came back.
+        let now = Instant::now();
+        for i in team_model::graph::bits(heard) {
+            last_seen[i] = now;
+        }
+        let lost = team_model::graph::bits(alive).filter(|&i| now.duration_since(last_seen[i]) > grace).fold(0u128, |m, i| m | 1u128 << i);
+        let rejoined = heard & everyone & !alive;
+        if let Some(record) = station.change_team(lost, rejoined, t, poses) {
+            warn!("team changed: {record:?}");
+            journal.append(&JournalEntry::TeamChanged { lost: bits_u32(lost), rejoined: bits_u32(rejoined), state: station.team_state(t) })?;
+            records.write(&record)?;
+            records.flush()?;
+        }
+
+        let mut reports = Vec::new();
+        reports_in.drain(&ctx, |r| reports.push(*r));
+        for r in &reports {
+            let f = Fault { detected_tick: r.detected_tick, robot: r.robot as usize, sensor: r.sensor as usize };
+            if station.is_new(&f) && !pending_decisions.contains(&f) {
+                // On disk before anything else: an acknowledged fault is never lost.
+                journal.append(&JournalEntry::FaultAccepted { robot: r.robot, sensor: r.sensor, detected_tick: r.detected_tick, received_tick: t })?;
+                pending_decisions.push(f);
+            }
+        }
+        // Decide in (tick, robot, sensor) order so the decisions do not depend on arrival order.
+        pending_decisions.sort();
+        for fault in std::mem::take(&mut pending_decisions) {
             if let Some(record) = station.decide(fault, t, poses) {
                 info!("fault: robot {} sensor {} (tick {}): {:?}", fault.robot + 1, fault.sensor + 1, fault.detected_tick, record);
+                let (verdict, decision_ms) = match &record {
+                    BaseRecord::Fault { verdict, decision_ms, .. } => (verdict.clone(), *decision_ms),
+                    _ => (String::new(), 0.0),
+                };
+                journal.append(&JournalEntry::Decision { robot: fault.robot as u32, sensor: fault.sensor as u32, detected_tick: fault.detected_tick, state: station.team_state(t), verdict, decision_ms })?;
                 records.write(&record)?;
                 records.flush()?;
             }
-            // Acknowledged after the decision is recorded, duplicates too (at-least-once delivery).
-            ack_out.send(&FaultAck { robot: report.robot, sensor: report.sensor, report_id: report.report_id })?;
+        }
+        // Acknowledged once journaled and decided; duplicates too (at-least-once delivery).
+        for r in reports {
+            ack_out.send(&FaultAck { robot: r.robot, sensor: r.sensor, report_id: r.report_id })?;
         }
         if let Some(record) = station.check_assembly(t, poses) {
             info!("assembled: {record:?}");
+            if let BaseRecord::Assembled { epoch, tick } = record {
+                journal.append(&JournalEntry::Assembled { epoch, tick })?;
+            }
             records.write(&record)?;
         }
         graph_out.send(&station.message(t))?;

@@ -2,6 +2,7 @@
 //! deciding with a planner policy, tracking the assembly of the desired graph from the robots'
 //! poses, and the desired-graph message. The `base_station` process is a thin shell around it.
 
+use crate::journal::{JournalEntry, TeamState};
 use crate::planner::{plan, PlanRequest, PlanStatus, Policy};
 use ipc_types::records::BaseRecord;
 use ipc_types::{DesiredGraph, Phase, Verdict};
@@ -60,6 +61,100 @@ impl StationCore {
 
     pub fn resources(&self) -> &[SensorSet] {
         &self.resources
+    }
+
+    pub fn alive(&self) -> u128 {
+        self.alive
+    }
+
+    /// What the base station publishes, for the journal.
+    pub fn team_state(&self, decided_tick: u64) -> TeamState {
+        TeamState {
+            epoch: self.epoch,
+            decided_tick,
+            edges: self.graph.edges().into_iter().map(|(i, j)| (i as u32, j as u32)).collect(),
+            resources: self.resources.clone(),
+            alive: self.alive,
+        }
+    }
+
+    /// Rebuilds the state a journal describes; returns the faults accepted but not decided
+    /// (a decision in flight when the previous base station died), in order.
+    pub fn restore(&mut self, entries: &[JournalEntry]) -> Vec<Fault> {
+        let mut in_flight: Vec<Fault> = Vec::new();
+        for e in entries {
+            match e {
+                JournalEntry::FaultAccepted { robot, sensor, detected_tick, .. } => {
+                    in_flight.push(Fault { detected_tick: *detected_tick, robot: *robot as usize, sensor: *sensor as usize });
+                }
+                JournalEntry::Decision { robot, sensor, state, verdict, .. } => {
+                    in_flight.retain(|f| !(f.robot == *robot as usize && f.sensor == *sensor as usize));
+                    self.applied.insert((*robot as usize, *sensor as usize));
+                    self.last_verdict = match verdict.as_str() {
+                        "benign" => Verdict::Benign,
+                        "reconfigured" => Verdict::Reconfigured,
+                        _ => Verdict::Catastrophic,
+                    };
+                    if self.last_verdict == Verdict::Reconfigured {
+                        self.assembling = Some(state.epoch);
+                    }
+                    self.adopt_state(state);
+                }
+                JournalEntry::Assembled { epoch, .. } => {
+                    if self.assembling.is_some_and(|a| a <= *epoch) {
+                        self.assembling = None;
+                    }
+                }
+                JournalEntry::TeamChanged { state, .. } => self.adopt_state(state),
+            }
+        }
+        in_flight
+    }
+
+    fn adopt_state(&mut self, st: &TeamState) {
+        let n = self.graph.n();
+        if st.resources.len() != n {
+            return;
+        }
+        let edges: Vec<(usize, usize)> = st.edges.iter().map(|&(i, j)| (i as usize, j as usize)).collect();
+        if let Ok(g) = Graph::from_edges(n, &edges) {
+            self.graph = g;
+        }
+        self.resources = st.resources.clone();
+        self.alive = st.alive;
+        self.epoch = st.epoch;
+    }
+
+    /// Robots leave (`lost`) or come back (`rejoined`); the team is planned again over the alive
+    /// robots. Returns the record, or `None` when nothing changes.
+    pub fn change_team(&mut self, lost: u128, rejoined: u128, decided_tick: u64, poses: &[[f64; 3]]) -> Option<BaseRecord> {
+        let alive = (self.alive & !lost) | rejoined;
+        if alive == self.alive {
+            return None;
+        }
+        self.alive = alive;
+        let mut req = PlanRequest::new(&self.model, &self.resources, &self.graph);
+        req.alive = Some(alive);
+        let positions: Vec<[f64; 2]> = poses.iter().map(|p| reference_point(*p)).collect();
+        req.positions = (positions.len() == self.graph.n()).then_some(&positions[..]);
+        let (added, removed) = match plan(&req, &self.policy) {
+            Ok(o) => {
+                let before = self.graph.clone();
+                self.graph = o.graph;
+                before.difference(&self.graph)
+            }
+            Err(e) => {
+                tracing::error!("planner refused the team change: {e}");
+                (vec![], vec![])
+            }
+        };
+        self.epoch += 1;
+        if !added.is_empty() {
+            self.assembling = Some(self.epoch);
+        }
+        let ids = |m: u128| team_model::graph::bits(m).map(|i| i + 1).collect::<Vec<_>>();
+        let one_based = |e: &[(usize, usize)]| e.iter().map(|&(i, j)| [i + 1, j + 1]).collect::<Vec<_>>();
+        Some(BaseRecord::TeamChanged { tick: decided_tick, lost: ids(lost), rejoined: ids(rejoined), added: one_based(&added), removed: one_based(&removed), epoch: self.epoch, alive: ids(alive) })
     }
 
     /// Whether this fault is new (false for a duplicate report of an applied fault).
@@ -195,6 +290,49 @@ mod tests {
         }
         assert_eq!(verdicts, ["reconfigured", "benign", "reconfigured", "benign", "reconfigured", "benign"]);
         assert_eq!(st.resources(), &s.resources_after_failures(6)[..]);
+    }
+
+    #[test]
+    fn a_restarted_station_replays_its_journal_and_finds_the_decision_in_flight() {
+        let s = paper();
+        let poses = s.initial_poses();
+        let mut st = StationCore::new(&s, Policy::Exact);
+        let mut journal = Vec::new();
+        for (k, (tick, robot, sensor)) in s.failures().into_iter().enumerate().take(3) {
+            let f = Fault { detected_tick: tick, robot, sensor };
+            journal.push(JournalEntry::FaultAccepted { robot: robot as u32, sensor: sensor as u32, detected_tick: tick, received_tick: tick + 2 });
+            if k == 2 {
+                break; // the base station dies before deciding the third fault
+            }
+            st.decide(f, tick + 2, &poses).unwrap();
+            journal.push(JournalEntry::Decision { robot: robot as u32, sensor: sensor as u32, detected_tick: tick, state: st.team_state(tick + 2), verdict: "x".into(), decision_ms: 0.0 });
+        }
+        let mut again = StationCore::new(&s, Policy::Exact);
+        let in_flight = again.restore(&journal);
+        assert_eq!(again.graph(), st.graph());
+        assert_eq!(again.resources(), st.resources());
+        assert_eq!(again.epoch(), st.epoch());
+        let (tick, robot, sensor) = s.failures()[2];
+        assert_eq!(in_flight, vec![Fault { detected_tick: tick, robot, sensor }]);
+        assert!(again.decide(Fault { detected_tick: 150, robot: 6, sensor: 3 }, 999, &poses).is_none(), "replayed faults are not applied twice");
+    }
+
+    #[test]
+    fn a_lost_robot_leaves_the_plan_and_rejoins_it() {
+        let s = paper();
+        let poses = s.initial_poses();
+        let mut st = StationCore::new(&s, Policy::Exact);
+        let Some(BaseRecord::TeamChanged { lost, removed, alive, .. }) = st.change_team(1 << 1, 0, 40, &poses) else { panic!("no team change") };
+        assert_eq!(lost, vec![2]);
+        assert_eq!(alive, vec![1, 3, 4, 5, 6, 7, 8, 9]);
+        assert!(removed.iter().all(|e| e.contains(&2)) && removed.len() == 7, "robot 2's seven edges go: {removed:?}");
+        assert_eq!(st.graph().degree(1), 0);
+        assert!(crate::planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
+        assert!(st.change_team(1 << 1, 0, 41, &poses).is_none(), "already lost");
+        let Some(BaseRecord::TeamChanged { rejoined, added, .. }) = st.change_team(0, 1 << 1, 90, &poses) else { panic!("no rejoin") };
+        assert_eq!(rejoined, vec![2]);
+        assert!(!added.is_empty() && st.graph().degree(1) > 0);
+        assert!(crate::planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
     }
 
     #[test]

@@ -126,6 +126,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
         ("run_dir", run_dir.display().to_string()),
         ("prefix", prefix.clone()),
         ("mode", args.mode.to_string()),
+        ("robot_lost_grace_s", launch.supervisor.robot_lost_grace()?.unwrap_or(Duration::from_secs(3)).as_secs_f64().to_string()),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))

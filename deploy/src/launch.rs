@@ -97,12 +97,20 @@ impl Default for SupervisorSettings {
 impl SupervisorSettings {
     /// The validated grace period.
     pub fn grace_period(&self) -> Result<Duration> {
-        seconds("supervisor.grace_period_s", self.grace_period_s, Bound::NonNegative)
+        seconds(
+            "supervisor.grace_period_s",
+            self.grace_period_s,
+            Bound::NonNegative,
+        )
     }
 
     /// The validated default readiness deadline.
     pub fn readiness_timeout(&self) -> Result<Duration> {
-        seconds("supervisor.readiness_timeout_s", self.readiness_timeout_s, Bound::Positive)
+        seconds(
+            "supervisor.readiness_timeout_s",
+            self.readiness_timeout_s,
+            Bound::Positive,
+        )
     }
 
     /// The validated lost-robot grace, if set.
@@ -332,7 +340,10 @@ impl LaunchFile {
         }
         let mut seen_ids = BTreeSet::new();
         if let Some(id) = robot_ids.iter().find(|id| !seen_ids.insert(**id)) {
-            return Err(invalid("robot ids", format!("robot id {id} is listed twice")));
+            return Err(invalid(
+                "robot ids",
+                format!("robot id {id} is listed twice"),
+            ));
         }
         let default_readiness = self.supervisor.readiness_timeout()?;
         let mut specs = Vec::new();
@@ -341,7 +352,13 @@ impl LaunchFile {
                 None => specs.push(instantiate(index, template, vars, None, default_readiness)?),
                 Some(ForEach::Robot) => {
                     for &id in robot_ids {
-                        specs.push(instantiate(index, template, vars, Some(id), default_readiness)?);
+                        specs.push(instantiate(
+                            index,
+                            template,
+                            vars,
+                            Some(id),
+                            default_readiness,
+                        )?);
                     }
                 }
             }
@@ -404,7 +421,10 @@ fn seconds(field: &str, value: f64, bound: Bound) -> Result<Duration> {
         Bound::Positive => "a finite number of seconds > 0",
     };
     if !ok {
-        return Err(invalid(field, format!("must be {requirement}, got {value}")));
+        return Err(invalid(
+            field,
+            format!("must be {requirement}, got {value}"),
+        ));
     }
     Duration::try_from_secs_f64(value)
         .map_err(|e| invalid(field, format!("{value} s is not a valid duration: {e}")))
@@ -420,7 +440,11 @@ struct ProcessDurations {
 
 fn process_durations(index: usize, t: &ProcessTemplate) -> Result<ProcessDurations> {
     let field = |name: &str| field_path(index, t, name);
-    let backoff_initial = seconds(&field("backoff_initial_s"), t.backoff_initial_s, Bound::NonNegative)?;
+    let backoff_initial = seconds(
+        &field("backoff_initial_s"),
+        t.backoff_initial_s,
+        Bound::NonNegative,
+    )?;
     let backoff_max = seconds(&field("backoff_max_s"), t.backoff_max_s, Bound::NonNegative)?;
     if backoff_max < backoff_initial {
         return Err(invalid(
@@ -432,7 +456,11 @@ fn process_durations(index: usize, t: &ProcessTemplate) -> Result<ProcessDuratio
         ));
     }
     Ok(ProcessDurations {
-        restart_window: seconds(&field("restart_window_s"), t.restart_window_s, Bound::Positive)?,
+        restart_window: seconds(
+            &field("restart_window_s"),
+            t.restart_window_s,
+            Bound::Positive,
+        )?,
         backoff_initial,
         backoff_max,
         readiness_timeout: t
@@ -473,7 +501,8 @@ fn validate_template(index: usize, t: &ProcessTemplate) -> Result<()> {
         }
         _ => {}
     }
-    let sample = render(&name_segments, |_| Some("1")).map_err(|_| invalid(field("name"), "bad template"))?;
+    let sample = render(&name_segments, |_| Some("1"))
+        .map_err(|_| invalid(field("name"), "bad template"))?;
     validate_process_name(&sample).map_err(|m| invalid(field("name"), m))?;
 
     if t.command.trim().is_empty() {
@@ -486,12 +515,17 @@ fn validate_template(index: usize, t: &ProcessTemplate) -> Result<()> {
     for (key, value) in &t.env {
         let env_field = field(&format!("env.{key}"));
         if key.is_empty() || key.contains('=') || key.contains('\0') {
-            return Err(invalid(env_field, "environment variable names must be non-empty and contain no `=` or NUL"));
+            return Err(invalid(
+                env_field,
+                "environment variable names must be non-empty and contain no `=` or NUL",
+            ));
         }
         if key.starts_with(RESERVED_ENV_PREFIX) {
             return Err(invalid(
                 env_field,
-                format!("names starting with `{RESERVED_ENV_PREFIX}` are reserved for the supervisor"),
+                format!(
+                    "names starting with `{RESERVED_ENV_PREFIX}` are reserved for the supervisor"
+                ),
             ));
         }
         parse_template(value).map_err(|m| invalid(env_field, m))?;
@@ -524,7 +558,11 @@ fn instantiate(
         if names.is_empty() {
             "none".to_string()
         } else {
-            names.iter().map(|n| format!("{{{n}}}")).collect::<Vec<_>>().join(", ")
+            names
+                .iter()
+                .map(|n| format!("{{{n}}}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         }
     };
     let substitute = |field: String, text: &str| -> Result<String> {
@@ -601,11 +639,12 @@ fn parse_template(text: &str) -> std::result::Result<Vec<Segment<'_>>, String> {
             }
             b'{' => {
                 let rest = &text[i + 1..];
-                let end = rest
-                    .find('}')
-                    .ok_or_else(|| format!("unclosed `{{` in `{text}` (write `{{{{` for a literal brace)"))?;
+                let end = rest.find('}').ok_or_else(|| {
+                    format!("unclosed `{{` in `{text}` (write `{{{{` for a literal brace)")
+                })?;
                 let name = &rest[..end];
-                if name.is_empty() || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+                if name.is_empty() || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+                {
                     return Err(format!(
                         "invalid placeholder `{{{name}}}` in `{text}`: placeholder names use letters, digits and `_` (write `{{{{` for a literal brace)"
                     ));
@@ -616,7 +655,9 @@ fn parse_template(text: &str) -> std::result::Result<Vec<Segment<'_>>, String> {
                 literal_start = i;
             }
             b'}' => {
-                return Err(format!("unmatched `}}` in `{text}` (write `}}}}` for a literal brace)"));
+                return Err(format!(
+                    "unmatched `}}` in `{text}` (write `}}}}` for a literal brace)"
+                ));
             }
             _ => i += 1,
         }
@@ -647,13 +688,18 @@ mod tests {
 
     fn rendered(text: &str, vars: &[(&str, &str)]) -> std::result::Result<String, String> {
         let segments = parse_template(text)?;
-        render(&segments, |k| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| *v))
-            .map_err(|p| format!("missing {p}"))
+        render(&segments, |k| {
+            vars.iter().find(|(n, _)| *n == k).map(|(_, v)| *v)
+        })
+        .map_err(|p| format!("missing {p}"))
     }
 
     #[test]
     fn templates_substitute_and_escape_braces() {
-        assert_eq!(rendered("a-{x}-{y}", &[("x", "1"), ("y", "22")]).unwrap(), "a-1-22");
+        assert_eq!(
+            rendered("a-{x}-{y}", &[("x", "1"), ("y", "22")]).unwrap(),
+            "a-1-22"
+        );
         assert_eq!(rendered("{{x}} {x}", &[("x", "v")]).unwrap(), "{x} v");
         assert_eq!(rendered("plain", &[]).unwrap(), "plain");
         assert_eq!(rendered("{x}", &[]).unwrap_err(), "missing x");
@@ -663,8 +709,16 @@ mod tests {
     fn malformed_templates_are_rejected() {
         assert!(parse_template("{open").unwrap_err().contains("unclosed"));
         assert!(parse_template("a}b").unwrap_err().contains("unmatched"));
-        assert!(parse_template("{}").unwrap_err().contains("invalid placeholder"));
-        assert!(parse_template("${A B}").unwrap_err().contains("invalid placeholder"));
+        assert!(
+            parse_template("{}")
+                .unwrap_err()
+                .contains("invalid placeholder")
+        );
+        assert!(
+            parse_template("${A B}")
+                .unwrap_err()
+                .contains("invalid placeholder")
+        );
     }
 
     #[test]

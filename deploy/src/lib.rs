@@ -9,3 +9,5 @@ pub mod cmd_run;
 pub mod outputs;
 pub mod cmd_plan;
 pub mod plotting;
+pub mod cmd_study;
+pub mod bench;

@@ -27,6 +27,17 @@ pub struct FaultSummary {
     pub assembled_tick: Option<u64>,
 }
 
+/// Robots lost or rejoined, and the re-planned edges.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeamChangeSummary {
+    pub tick: u64,
+    pub lost: Vec<usize>,
+    pub rejoined: Vec<usize>,
+    pub added: Vec<[usize; 2]>,
+    pub removed: Vec<[usize; 2]>,
+    pub epoch: u64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotSummary {
     pub id: usize,
@@ -41,7 +52,11 @@ pub struct Summary {
     pub faults: Vec<FaultSummary>,
     pub final_edges: Vec<[usize; 2]>,
     pub final_resources: Vec<Vec<usize>>,
+    /// Every alive robot OHO and the alive team connected, in the final graph.
     pub final_team_oho: bool,
+    /// Robots declared lost (silent past the grace period) and not back at the end.
+    pub lost_robots: Vec<usize>,
+    pub team_changes: Vec<TeamChangeSummary>,
     pub robots: Vec<RobotSummary>,
     pub dropped_messages: u64,
     pub invalid_messages: u64,
@@ -118,7 +133,19 @@ pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
     let mut graph = s.initial_graph.clone();
     let mut resources = s.initial_resources.clone();
     let mut faults = Vec::new();
+    let mut team_changes = Vec::new();
+    let mut alive: u128 = if s.robot_count() >= 128 { u128::MAX } else { (1u128 << s.robot_count()) - 1 };
     for b in &r.base {
+        if let BaseRecord::TeamChanged { tick, lost, rejoined, added, removed, epoch, alive: now_alive } = b {
+            for [i, j] in removed {
+                graph.remove_edge(i - 1, j - 1);
+            }
+            for [i, j] in added {
+                graph.add_edge(i - 1, j - 1);
+            }
+            alive = now_alive.iter().fold(0u128, |m, i| m | 1u128 << (i - 1));
+            team_changes.push(TeamChangeSummary { tick: *tick, lost: lost.clone(), rejoined: rejoined.clone(), added: added.clone(), removed: removed.clone(), epoch: *epoch });
+        }
         if let BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, objective, .. } = b {
             for [i, j] in added {
                 graph.add_edge(i - 1, j - 1);
@@ -166,7 +193,9 @@ pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
         faults,
         final_edges: graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect(),
         final_resources: resources.iter().map(|g| set_members(*g).map(|k| k + 1).collect()).collect(),
-        final_team_oho: s.team.team_oho(&graph, &resources),
+        final_team_oho: base_station::planner::is_healthy(&s.team, &graph, &resources, alive),
+        lost_robots: team_model::graph::bits(!alive).filter(|&i| i < s.robot_count()).map(|i| i + 1).collect(),
+        team_changes,
         robots,
         dropped_messages: total(|p| p.dropped),
         invalid_messages: total(|p| p.invalid),

@@ -39,7 +39,9 @@ use std::time::{Duration, Instant, SystemTime};
 
 use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender};
 
-use crate::launch::{validate_process_name, LaunchError, ProcessSpec, RestartPolicy, SupervisorSettings};
+use crate::launch::{
+    LaunchError, ProcessSpec, RestartPolicy, SupervisorSettings, validate_process_name,
+};
 
 /// Environment variable naming the file a child creates when it is ready.
 pub const READY_FILE_ENV: &str = "RESMON_READY_FILE";
@@ -123,7 +125,10 @@ impl SupervisorOptions {
     }
 
     /// Options taking the grace period from a launch file's `[supervisor]` table.
-    pub fn from_settings(settings: &SupervisorSettings, run_dir: impl Into<PathBuf>) -> Result<Self> {
+    pub fn from_settings(
+        settings: &SupervisorSettings,
+        run_dir: impl Into<PathBuf>,
+    ) -> Result<Self> {
         Ok(Self {
             grace_period: settings.grace_period()?,
             ..Self::new(run_dir)
@@ -220,23 +225,38 @@ pub enum ShutdownReason {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum EventKind {
     /// A new instance was spawned; `start` counts from 1.
-    Started { pid: u32, start: u32 },
-    SpawnFailed { error: String },
+    Started {
+        pid: u32,
+        start: u32,
+    },
+    SpawnFailed {
+        error: String,
+    },
     /// The instance created its ready file.
     Ready,
     ReadinessTimeout,
     LivenessTimeout,
     /// The supervisor sent `signal` to the process group (shutdown, timeout kill or `kill`).
-    SignalSent { signal: i32 },
+    SignalSent {
+        signal: i32,
+    },
     /// The grace period ran out and the process group gets SIGKILL.
     KillEscalated,
     /// The instance was reaped.
-    Exited { code: Option<i32>, signal: Option<i32> },
+    Exited {
+        code: Option<i32>,
+        signal: Option<i32>,
+    },
     /// A restart is scheduled after `delay`; `attempt` counts restarts from 1.
-    Restarting { attempt: u32, delay: Duration },
+    Restarting {
+        attempt: u32,
+        delay: Duration,
+    },
     /// The process failed and will not be restarted (policy `never`, or budget exhausted).
     GaveUp,
-    ShutdownStarted { reason: ShutdownReason },
+    ShutdownStarted {
+        reason: ShutdownReason,
+    },
     /// Every child has been reaped; this is the last event.
     ShutdownComplete,
 }
@@ -258,7 +278,12 @@ impl SupervisorEvent {
 
 impl fmt::Display for SupervisorEvent {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "[{:9.3}s] {}: ", self.time.as_secs_f64(), self.process.as_deref().unwrap_or("supervisor"))?;
+        write!(
+            f,
+            "[{:9.3}s] {}: ",
+            self.time.as_secs_f64(),
+            self.process.as_deref().unwrap_or("supervisor")
+        )?;
         match &self.kind {
             EventKind::Started { pid, start } => write!(f, "started (pid {pid}, start #{start})"),
             EventKind::SpawnFailed { error } => write!(f, "failed to spawn: {error}"),
@@ -267,7 +292,14 @@ impl fmt::Display for SupervisorEvent {
             EventKind::LivenessTimeout => write!(f, "heartbeat too old, killing"),
             EventKind::SignalSent { signal } => write!(f, "sent signal {signal}"),
             EventKind::KillEscalated => write!(f, "grace period over, sending SIGKILL"),
-            EventKind::Exited { code, signal } => write!(f, "exited ({})", ExitInfo { code: *code, signal: *signal }),
+            EventKind::Exited { code, signal } => write!(
+                f,
+                "exited ({})",
+                ExitInfo {
+                    code: *code,
+                    signal: *signal
+                }
+            ),
             EventKind::Restarting { attempt, delay } => {
                 write!(f, "restart #{attempt} in {:.3}s", delay.as_secs_f64())
             }
@@ -359,7 +391,10 @@ impl SupervisorReport {
     /// Names of the processes the supervisor gave up on (e.g. robots the base station should
     /// treat as lost).
     pub fn given_up(&self) -> impl Iterator<Item = &str> {
-        self.processes.iter().filter(|p| p.gave_up).map(|p| p.name.as_str())
+        self.processes
+            .iter()
+            .filter(|p| p.gave_up)
+            .map(|p| p.name.as_str())
     }
 }
 
@@ -455,7 +490,10 @@ fn reap(mut child: Child) -> ExitInfo {
     let _ = signal_group(child.id(), libc::SIGKILL);
     match child.wait() {
         Ok(status) => ExitInfo::from_status(status),
-        Err(_) => ExitInfo { code: None, signal: None },
+        Err(_) => ExitInfo {
+            code: None,
+            signal: None,
+        },
     }
 }
 
@@ -582,7 +620,9 @@ struct Shared {
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, SupervisorStatus> {
-        self.status.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.status
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 }
 
@@ -683,7 +723,11 @@ impl Supervisor {
                 Ok(Request::Shutdown) | Err(RecvTimeoutError::Disconnected) => {
                     break ShutdownReason::Requested;
                 }
-                Ok(Request::Kill { name, signal, reply }) => {
+                Ok(Request::Kill {
+                    name,
+                    signal,
+                    reply,
+                }) => {
                     let _ = reply.send(self.send_signal(&name, signal));
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -714,7 +758,10 @@ impl Supervisor {
             kind,
         };
         match &event.kind {
-            EventKind::GaveUp | EventKind::SpawnFailed { .. } | EventKind::ReadinessTimeout | EventKind::LivenessTimeout => {
+            EventKind::GaveUp
+            | EventKind::SpawnFailed { .. }
+            | EventKind::ReadinessTimeout
+            | EventKind::LivenessTimeout => {
                 tracing::warn!("{event}")
             }
             _ => tracing::info!("{event}"),
@@ -863,7 +910,11 @@ impl Supervisor {
             return;
         }
         let window = p.spec.restart_window;
-        while p.recent_restarts.front().is_some_and(|t| now.duration_since(*t) > window) {
+        while p
+            .recent_restarts
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > window)
+        {
             p.recent_restarts.pop_front();
         }
         let recent = u32::try_from(p.recent_restarts.len()).unwrap_or(u32::MAX);
@@ -914,7 +965,12 @@ impl Supervisor {
             Err(error) => {
                 let error = format!("{}: {error}", p.program.display());
                 p.phase = Phase::Stopped;
-                self.emit(Some(index), EventKind::SpawnFailed { error: error.clone() });
+                self.emit(
+                    Some(index),
+                    EventKind::SpawnFailed {
+                        error: error.clone(),
+                    },
+                );
                 self.after_termination(index, Some(FailureKind::SpawnFailed(error)));
             }
         }
@@ -961,14 +1017,20 @@ impl Supervisor {
         if !has_exited(&child) {
             let pid = child.id();
             let _ = signal_group(pid, libc::SIGTERM);
-            self.emit(Some(index), EventKind::SignalSent { signal: libc::SIGTERM });
+            self.emit(
+                Some(index),
+                EventKind::SignalSent {
+                    signal: libc::SIGTERM,
+                },
+            );
             let deadline = Instant::now() + self.options.grace_period;
             loop {
                 if has_exited(&child) {
                     break;
                 }
                 let now = Instant::now();
-                let hurried = self.options.stop_on_signal && SIGNALS_RECEIVED.load(Ordering::SeqCst) >= 2;
+                let hurried =
+                    self.options.stop_on_signal && SIGNALS_RECEIVED.load(Ordering::SeqCst) >= 2;
                 if now >= deadline || hurried {
                     self.emit(Some(index), EventKind::KillEscalated);
                     let _ = signal_group(pid, libc::SIGKILL);
@@ -1007,7 +1069,9 @@ fn heartbeat_age(path: &Path, since: SystemTime) -> Duration {
     let touched = fs::metadata(path)
         .and_then(|m| m.modified())
         .map_or(since, |modified| modified.max(since));
-    SystemTime::now().duration_since(touched).unwrap_or(Duration::ZERO)
+    SystemTime::now()
+        .duration_since(touched)
+        .unwrap_or(Duration::ZERO)
 }
 
 fn remove_if_present(path: &Path) -> io::Result<()> {
@@ -1021,7 +1085,10 @@ fn spawn_child(p: &Managed, parent: u32) -> io::Result<Child> {
     // A stale ready or heartbeat file from the previous instance would fake this one's state.
     remove_if_present(&p.ready_file)?;
     remove_if_present(&p.heartbeat_file)?;
-    let mut log: File = OpenOptions::new().create(true).append(true).open(&p.log_file)?;
+    let mut log: File = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&p.log_file)?;
     writeln!(
         log,
         "==== resmon supervisor: start #{} of `{}`: {} {}",
@@ -1097,7 +1164,11 @@ impl SupervisorHandle {
     /// Blocks until `done` holds for the status, the supervisor stops, or `timeout` passes
     /// (`None` waits indefinitely). `done` is re-checked at least every 50 ms, so it may also
     /// look at things outside the status.
-    pub fn wait_until(&self, timeout: Option<Duration>, mut done: impl FnMut(&SupervisorStatus) -> bool) -> WaitOutcome {
+    pub fn wait_until(
+        &self,
+        timeout: Option<Duration>,
+        mut done: impl FnMut(&SupervisorStatus) -> bool,
+    ) -> WaitOutcome {
         const RECHECK: Duration = Duration::from_millis(50);
         let deadline = timeout.map(|t| Instant::now() + t);
         let mut status = self.shared.lock();
@@ -1132,7 +1203,9 @@ impl SupervisorHandle {
             return Err(SupervisorError::UnknownProcess(name.to_string()));
         }
         self.wait_until(None, |status| {
-            status.process(name).is_some_and(|p| p.clean_exits > 0 || p.gave_up)
+            status
+                .process(name)
+                .is_some_and(|p| p.clean_exits > 0 || p.gave_up)
         });
         let mut report = self.shutdown()?;
         if report.process(name).is_some_and(|p| p.gave_up) {

@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use deploy::launch::{LaunchFile, ProcessSpec, RestartPolicy};
 use deploy::supervisor::{
-    EventKind, FailureKind, ProcessState, ShutdownReason, Supervisor, SupervisorError, SupervisorEvent,
-    SupervisorHandle, SupervisorOptions, SupervisorStatus, WaitOutcome,
+    EventKind, FailureKind, ProcessState, ShutdownReason, Supervisor, SupervisorError,
+    SupervisorEvent, SupervisorHandle, SupervisorOptions, SupervisorStatus, WaitOutcome,
 };
 
 const DEADLINE: Option<Duration> = Some(Duration::from_secs(30));
@@ -37,7 +37,12 @@ fn start(dir: &Path, specs: Vec<ProcessSpec>) -> SupervisorHandle {
 
 fn wait(handle: &SupervisorHandle, what: &str, done: impl FnMut(&SupervisorStatus) -> bool) {
     let outcome = handle.wait_until(DEADLINE, done);
-    assert_eq!(outcome, WaitOutcome::Satisfied, "waiting for {what}; status: {:#?}", handle.status());
+    assert_eq!(
+        outcome,
+        WaitOutcome::Satisfied,
+        "waiting for {what}; status: {:#?}",
+        handle.status()
+    );
 }
 
 fn state(status: &SupervisorStatus, name: &str) -> Option<ProcessState> {
@@ -45,7 +50,11 @@ fn state(status: &SupervisorStatus, name: &str) -> Option<ProcessState> {
 }
 
 fn all_running(names: &'static [&'static str]) -> impl FnMut(&SupervisorStatus) -> bool {
-    move |s| names.iter().all(|n| state(s, n) == Some(ProcessState::Running))
+    move |s| {
+        names
+            .iter()
+            .all(|n| state(s, n) == Some(ProcessState::Running))
+    }
 }
 
 fn drain(handle: &SupervisorHandle) -> Vec<SupervisorEvent> {
@@ -53,7 +62,11 @@ fn drain(handle: &SupervisorHandle) -> Vec<SupervisorEvent> {
 }
 
 fn kinds(events: &[SupervisorEvent], name: &str) -> Vec<EventKind> {
-    events.iter().filter(|e| e.is_for(name)).map(|e| e.kind.clone()).collect()
+    events
+        .iter()
+        .filter(|e| e.is_for(name))
+        .map(|e| e.kind.clone())
+        .collect()
 }
 
 /// Whether `pid` exists and is not a zombie. Our children are reaped by the supervisor, but an
@@ -63,7 +76,10 @@ fn is_alive(pid: u32) -> bool {
     let exists = unsafe { libc::kill(pid as libc::pid_t, 0) == 0 };
     let zombie = std::fs::read_to_string(format!("/proc/{pid}/stat"))
         .ok()
-        .and_then(|stat| stat.rsplit_once(") ").map(|(_, rest)| rest.starts_with('Z')))
+        .and_then(|stat| {
+            stat.rsplit_once(") ")
+                .map(|(_, rest)| rest.starts_with('Z'))
+        })
         .unwrap_or(false);
     exists && !zombie
 }
@@ -118,14 +134,31 @@ fn processes_start_in_order_each_after_the_previous_is_ready() {
     assert_eq!(std::fs::read_to_string(&order).unwrap(), "a\nb\nc\n");
 
     for name in ["a", "b", "c"] {
-        let log = std::fs::read_to_string(dir.path().join("logs").join(format!("{name}.log"))).unwrap();
-        assert!(log.contains(&format!("out-{name}")), "stdout in {name}.log: {log}");
-        assert!(log.contains(&format!("err-{name}")), "stderr in {name}.log: {log}");
-        assert!(dir.path().join("run").join(format!("{name}.ready")).exists());
+        let log =
+            std::fs::read_to_string(dir.path().join("logs").join(format!("{name}.log"))).unwrap();
+        assert!(
+            log.contains(&format!("out-{name}")),
+            "stdout in {name}.log: {log}"
+        );
+        assert!(
+            log.contains(&format!("err-{name}")),
+            "stderr in {name}.log: {log}"
+        );
+        assert!(
+            dir.path()
+                .join("run")
+                .join(format!("{name}.ready"))
+                .exists()
+        );
     }
     let report = handle.shutdown().unwrap();
     assert!(!report.failed);
-    assert!(report.processes.iter().all(|p| p.starts == 1 && p.restarts == 0 && !p.gave_up));
+    assert!(
+        report
+            .processes
+            .iter()
+            .all(|p| p.starts == 1 && p.restarts == 0 && !p.gave_up)
+    );
 }
 
 #[test]
@@ -136,7 +169,8 @@ fn on_failure_restarts_with_backoff_until_the_budget_is_spent_then_fails_the_run
     flaky.max_restarts = 3;
     flaky.backoff_initial = Duration::from_millis(10);
     flaky.backoff_max = Duration::from_millis(25);
-    let expected_delays: Vec<(u32, Duration)> = (0..3).map(|k| (k + 1, flaky.backoff_delay(k))).collect();
+    let expected_delays: Vec<(u32, Duration)> =
+        (0..3).map(|k| (k + 1, flaky.backoff_delay(k))).collect();
     let mut handle = start(dir.path(), vec![sleeper("steady"), flaky]);
 
     // A critical process giving up stops the supervisor on its own.
@@ -145,17 +179,39 @@ fn on_failure_restarts_with_backoff_until_the_budget_is_spent_then_fails_the_run
     let events = drain(&handle);
 
     assert!(report.failed);
-    assert_eq!(report.shutdown_reason, ShutdownReason::CriticalGaveUp("flaky".into()));
+    assert_eq!(
+        report.shutdown_reason,
+        ShutdownReason::CriticalGaveUp("flaky".into())
+    );
     let flaky_report = report.process("flaky").unwrap();
-    assert_eq!((flaky_report.starts, flaky_report.restarts, flaky_report.gave_up), (4, 3, true));
+    assert_eq!(
+        (
+            flaky_report.starts,
+            flaky_report.restarts,
+            flaky_report.gave_up
+        ),
+        (4, 3, true)
+    );
     assert_eq!(flaky_report.last_failure, Some(FailureKind::ExitCode(3)));
     assert_eq!(restart_delays(&events, "flaky"), expected_delays);
     // Delays double, then hit the cap.
     let delays: Vec<Duration> = expected_delays.iter().map(|(_, d)| *d).collect();
-    assert_eq!(delays, vec![Duration::from_millis(10), Duration::from_millis(20), Duration::from_millis(25)]);
+    assert_eq!(
+        delays,
+        vec![
+            Duration::from_millis(10),
+            Duration::from_millis(20),
+            Duration::from_millis(25)
+        ]
+    );
     let exits = kinds(&events, "flaky")
         .into_iter()
-        .filter(|k| *k == EventKind::Exited { code: Some(3), signal: None })
+        .filter(|k| {
+            *k == EventKind::Exited {
+                code: Some(3),
+                signal: None,
+            }
+        })
         .count();
     assert_eq!(exits, 4);
     assert_eq!(kinds(&events, "flaky").last(), Some(&EventKind::GaveUp));
@@ -175,13 +231,17 @@ fn a_non_critical_process_that_gives_up_stays_dead_and_the_run_goes_on() {
     agent.critical = false;
     let mut handle = start(dir.path(), vec![agent, sleeper("base")]);
     wait(&handle, "agent given up and base running", |s| {
-        s.process("agent-1").is_some_and(|p| p.gave_up) && state(s, "base") == Some(ProcessState::Running)
+        s.process("agent-1").is_some_and(|p| p.gave_up)
+            && state(s, "base") == Some(ProcessState::Running)
     });
     assert!(!handle.status().stopped);
     let report = handle.shutdown().unwrap();
     assert!(!report.failed);
     assert_eq!(report.given_up().collect::<Vec<_>>(), vec!["agent-1"]);
-    assert_eq!(report.process("agent-1").map(|p| (p.starts, p.restarts)), Some((2, 1)));
+    assert_eq!(
+        report.process("agent-1").map(|p| (p.starts, p.restarts)),
+        Some((2, 1))
+    );
 }
 
 #[test]
@@ -205,7 +265,10 @@ fn never_policy_does_not_restart_a_failure_or_a_clean_exit() {
     assert_eq!((failing.starts, failing.gave_up), (1, true));
     assert_eq!(failing.last_failure, Some(FailureKind::ExitCode(5)));
     let done = report.process("done").unwrap();
-    assert_eq!((done.starts, done.gave_up, done.last_failure.clone()), (1, false, None));
+    assert_eq!(
+        (done.starts, done.gave_up, done.last_failure.clone()),
+        (1, false, None)
+    );
     assert!(!report.failed);
 }
 
@@ -218,12 +281,19 @@ fn always_policy_restarts_clean_exits_within_its_budget() {
     looping.backoff_initial = Duration::from_millis(10);
     looping.critical = false;
     let mut handle = start(dir.path(), vec![looping]);
-    wait(&handle, "budget spent", |s| s.process("looping").is_some_and(|p| p.gave_up));
+    wait(&handle, "budget spent", |s| {
+        s.process("looping").is_some_and(|p| p.gave_up)
+    });
     let report = handle.shutdown().unwrap();
     let events = drain(&handle);
     let clean_exits = kinds(&events, "looping")
         .into_iter()
-        .filter(|k| *k == EventKind::Exited { code: Some(0), signal: None })
+        .filter(|k| {
+            *k == EventKind::Exited {
+                code: Some(0),
+                signal: None,
+            }
+        })
         .count();
     assert_eq!(clean_exits, 3);
     assert_eq!(restart_delays(&events, "looping").len(), 2);
@@ -240,17 +310,29 @@ fn a_process_not_ready_before_its_deadline_is_killed_and_handled_as_a_failure() 
     slow.critical = false;
     let mut handle = start(dir.path(), vec![slow, sleeper("next")]);
     wait(&handle, "slow given up, next running", |s| {
-        state(s, "slow") == Some(ProcessState::GaveUp) && state(s, "next") == Some(ProcessState::Running)
+        state(s, "slow") == Some(ProcessState::GaveUp)
+            && state(s, "next") == Some(ProcessState::Running)
     });
     let report = handle.shutdown().unwrap();
     let slow_events = kinds(&drain(&handle), "slow");
-    let timeout_at = slow_events.iter().position(|k| *k == EventKind::ReadinessTimeout);
-    let killed_at = slow_events
+    let timeout_at = slow_events
         .iter()
-        .position(|k| *k == EventKind::Exited { code: None, signal: Some(libc::SIGKILL) });
-    assert!(timeout_at.is_some() && killed_at > timeout_at, "events: {slow_events:?}");
+        .position(|k| *k == EventKind::ReadinessTimeout);
+    let killed_at = slow_events.iter().position(|k| {
+        *k == EventKind::Exited {
+            code: None,
+            signal: Some(libc::SIGKILL),
+        }
+    });
+    assert!(
+        timeout_at.is_some() && killed_at > timeout_at,
+        "events: {slow_events:?}"
+    );
     assert!(!slow_events.contains(&EventKind::Ready));
-    assert_eq!(report.process("slow").unwrap().last_failure, Some(FailureKind::ReadinessTimeout));
+    assert_eq!(
+        report.process("slow").unwrap().last_failure,
+        Some(FailureKind::ReadinessTimeout)
+    );
 }
 
 #[test]
@@ -265,15 +347,26 @@ fn a_process_whose_heartbeat_goes_stale_is_killed_while_a_beating_one_lives() {
     );
     beating.liveness_timeout = Some(Duration::from_secs(5));
     let mut handle = start(dir.path(), vec![beating, silent]);
-    wait(&handle, "silent given up", |s| s.process("silent").is_some_and(|p| p.gave_up));
-    assert_eq!(state(&handle.status(), "beating"), Some(ProcessState::Running));
+    wait(&handle, "silent given up", |s| {
+        s.process("silent").is_some_and(|p| p.gave_up)
+    });
+    assert_eq!(
+        state(&handle.status(), "beating"),
+        Some(ProcessState::Running)
+    );
     let report = handle.shutdown().unwrap();
     let events = drain(&handle);
     let silent_events = kinds(&events, "silent");
     assert!(silent_events.contains(&EventKind::LivenessTimeout));
-    assert!(silent_events.contains(&EventKind::Exited { code: None, signal: Some(libc::SIGKILL) }));
+    assert!(silent_events.contains(&EventKind::Exited {
+        code: None,
+        signal: Some(libc::SIGKILL)
+    }));
     assert!(!kinds(&events, "beating").contains(&EventKind::LivenessTimeout));
-    assert_eq!(report.process("silent").unwrap().last_failure, Some(FailureKind::LivenessTimeout));
+    assert_eq!(
+        report.process("silent").unwrap().last_failure,
+        Some(FailureKind::LivenessTimeout)
+    );
     assert!(!report.failed);
 }
 
@@ -281,13 +374,32 @@ fn a_process_whose_heartbeat_goes_stale_is_killed_while_a_beating_one_lives() {
 fn shutdown_goes_in_reverse_order_escalates_to_sigkill_and_leaves_nothing_alive() {
     let dir = tempfile::tempdir().unwrap();
     let grandchild_file = dir.path().join("grandchild.pid");
-    let stubborn = sh("stubborn", &format!("trap '' TERM; {READY}; while :; do sleep 0.1; done"));
-    let mut parent = sh("parent", &format!(r#"sleep 60 & echo $! > "$OUT"; {READY}; wait"#));
-    parent.env.insert("OUT".into(), grandchild_file.display().to_string());
+    let stubborn = sh(
+        "stubborn",
+        &format!("trap '' TERM; {READY}; while :; do sleep 0.1; done"),
+    );
+    let mut parent = sh(
+        "parent",
+        &format!(r#"sleep 60 & echo $! > "$OUT"; {READY}; wait"#),
+    );
+    parent
+        .env
+        .insert("OUT".into(), grandchild_file.display().to_string());
     let mut handle = start(dir.path(), vec![sleeper("first"), stubborn, parent]);
-    wait(&handle, "all running", all_running(&["first", "stubborn", "parent"]));
-    let pids: Vec<u32> = ["first", "stubborn", "parent"].iter().map(|n| handle.pid(n).unwrap()).collect();
-    let grandchild: u32 = std::fs::read_to_string(&grandchild_file).unwrap().trim().parse().unwrap();
+    wait(
+        &handle,
+        "all running",
+        all_running(&["first", "stubborn", "parent"]),
+    );
+    let pids: Vec<u32> = ["first", "stubborn", "parent"]
+        .iter()
+        .map(|n| handle.pid(n).unwrap())
+        .collect();
+    let grandchild: u32 = std::fs::read_to_string(&grandchild_file)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
     assert!(is_alive(grandchild));
 
     let report = handle.shutdown().unwrap();
@@ -304,9 +416,26 @@ fn shutdown_goes_in_reverse_order_escalates_to_sigkill_and_leaves_nothing_alive(
     assert_eq!(exit_order, vec!["parent", "stubborn", "first"]);
     assert!(kinds(&events, "stubborn").contains(&EventKind::KillEscalated));
     assert!(!kinds(&events, "first").contains(&EventKind::KillEscalated));
-    assert_eq!(report.process("stubborn").unwrap().last_exit.and_then(|e| e.signal), Some(libc::SIGKILL));
-    assert_eq!(report.process("first").unwrap().last_exit.and_then(|e| e.signal), Some(libc::SIGTERM));
-    assert_eq!(events.last().map(|e| &e.kind), Some(&EventKind::ShutdownComplete));
+    assert_eq!(
+        report
+            .process("stubborn")
+            .unwrap()
+            .last_exit
+            .and_then(|e| e.signal),
+        Some(libc::SIGKILL)
+    );
+    assert_eq!(
+        report
+            .process("first")
+            .unwrap()
+            .last_exit
+            .and_then(|e| e.signal),
+        Some(libc::SIGTERM)
+    );
+    assert_eq!(
+        events.last().map(|e| &e.kind),
+        Some(&EventKind::ShutdownComplete)
+    );
     assert_eq!(report.shutdown_reason, ShutdownReason::Requested);
     assert!(!report.failed);
     for pid in pids.iter().chain([&grandchild]) {
@@ -321,7 +450,10 @@ fn dropping_the_handle_stops_every_child() {
     let dir = tempfile::tempdir().unwrap();
     let handle = start(dir.path(), vec![sleeper("one"), sleeper("two")]);
     wait(&handle, "all running", all_running(&["one", "two"]));
-    let pids: Vec<u32> = ["one", "two"].iter().map(|n| handle.pid(n).unwrap()).collect();
+    let pids: Vec<u32> = ["one", "two"]
+        .iter()
+        .map(|n| handle.pid(n).unwrap())
+        .collect();
     assert!(pids.iter().all(|p| is_alive(*p)));
     drop(handle);
     for pid in pids {
@@ -340,25 +472,46 @@ fn killing_a_process_triggers_its_restart_policy() {
     let first_pid = handle.pid("agent").unwrap();
     handle.kill("agent", libc::SIGKILL).unwrap();
     wait(&handle, "agent restarted", |s| {
-        s.process("agent").is_some_and(|p| p.restarts == 1 && p.state == ProcessState::Running)
+        s.process("agent")
+            .is_some_and(|p| p.restarts == 1 && p.state == ProcessState::Running)
     });
     let second_pid = handle.pid("agent").unwrap();
     assert_ne!(first_pid, second_pid);
     assert!(!is_alive(first_pid));
     assert_eq!(handle.restarts("agent"), Some(1));
     assert_eq!(handle.restarts("nobody"), None);
-    assert!(matches!(handle.kill("nobody", libc::SIGTERM), Err(SupervisorError::UnknownProcess(n)) if n == "nobody"));
+    assert!(
+        matches!(handle.kill("nobody", libc::SIGTERM), Err(SupervisorError::UnknownProcess(n)) if n == "nobody")
+    );
 
     let events = kinds(&drain(&handle), "agent");
-    let sent = events.iter().position(|k| *k == EventKind::SignalSent { signal: libc::SIGKILL });
-    let exited = events
+    let sent = events.iter().position(|k| {
+        *k == EventKind::SignalSent {
+            signal: libc::SIGKILL,
+        }
+    });
+    let exited = events.iter().position(|k| {
+        *k == EventKind::Exited {
+            code: None,
+            signal: Some(libc::SIGKILL),
+        }
+    });
+    let restarting = events
         .iter()
-        .position(|k| *k == EventKind::Exited { code: None, signal: Some(libc::SIGKILL) });
-    let restarting = events.iter().position(|k| matches!(k, EventKind::Restarting { attempt: 1, .. }));
-    assert!(sent.is_some() && sent < exited && exited < restarting, "events: {events:?}");
+        .position(|k| matches!(k, EventKind::Restarting { attempt: 1, .. }));
+    assert!(
+        sent.is_some() && sent < exited && exited < restarting,
+        "events: {events:?}"
+    );
     let report = handle.shutdown().unwrap();
-    assert_eq!(report.process("agent").map(|p| (p.starts, p.restarts)), Some((2, 1)));
-    assert!(matches!(handle.kill("agent", libc::SIGTERM), Err(SupervisorError::Stopped)));
+    assert_eq!(
+        report.process("agent").map(|p| (p.starts, p.restarts)),
+        Some((2, 1))
+    );
+    assert!(matches!(
+        handle.kill("agent", libc::SIGTERM),
+        Err(SupervisorError::Stopped)
+    ));
 }
 
 #[test]
@@ -369,14 +522,22 @@ fn run_until_exit_of_ends_the_run_when_the_named_process_exits_cleanly() {
         "world",
         &format!(r#"{READY}; while [ ! -e "$AGENT_READY" ]; do sleep 0.05; done; exit 0"#),
     );
-    world.env.insert("AGENT_READY".into(), agent_ready.display().to_string());
+    world
+        .env
+        .insert("AGENT_READY".into(), agent_ready.display().to_string());
     let mut handle = start(dir.path(), vec![world, sleeper("agent")]);
-    assert!(matches!(handle.run_until_exit_of("nobody"), Err(SupervisorError::UnknownProcess(_))));
+    assert!(matches!(
+        handle.run_until_exit_of("nobody"),
+        Err(SupervisorError::UnknownProcess(_))
+    ));
     let report = handle.run_until_exit_of("world").unwrap();
     assert!(!report.failed);
     assert_eq!(report.shutdown_reason, ShutdownReason::Requested);
     let world = report.process("world").unwrap();
-    assert_eq!((world.starts, world.last_exit.map(|e| e.success())), (1, Some(true)));
+    assert_eq!(
+        (world.starts, world.last_exit.map(|e| e.success())),
+        (1, Some(true))
+    );
     let agent = report.process("agent").unwrap();
     assert_eq!(agent.last_exit.and_then(|e| e.signal), Some(libc::SIGTERM));
 }
@@ -387,7 +548,10 @@ fn run_until_exit_of_reports_failure_when_the_named_process_fails() {
     let mut handle = start(dir.path(), vec![sh("world", "exit 2"), sleeper("agent")]);
     let report = handle.run_until_exit_of("world").unwrap();
     assert!(report.failed);
-    assert_eq!(report.shutdown_reason, ShutdownReason::CriticalGaveUp("world".into()));
+    assert_eq!(
+        report.shutdown_reason,
+        ShutdownReason::CriticalGaveUp("world".into())
+    );
     assert_eq!(report.process("agent").map(|p| p.starts), Some(0));
 }
 
@@ -410,25 +574,39 @@ fn commands_resolve_against_the_binary_directory() {
     let run_dir = dir.path().join("run-dir");
     let mut handle = Supervisor::start(specs, options(&run_dir).with_bin_dir(&bin)).unwrap();
     wait(&handle, "tool running, plain given up", |s| {
-        state(s, "tool") == Some(ProcessState::Running) && state(s, "plain") == Some(ProcessState::GaveUp)
+        state(s, "tool") == Some(ProcessState::Running)
+            && state(s, "plain") == Some(ProcessState::GaveUp)
     });
     let report = handle.shutdown().unwrap();
     let plain_events = kinds(&drain(&handle), "plain");
-    assert!(matches!(plain_events.first(), Some(EventKind::SpawnFailed { .. })), "{plain_events:?}");
-    assert!(matches!(report.process("plain").unwrap().last_failure, Some(FailureKind::SpawnFailed(_))));
+    assert!(
+        matches!(plain_events.first(), Some(EventKind::SpawnFailed { .. })),
+        "{plain_events:?}"
+    );
+    assert!(matches!(
+        report.process("plain").unwrap().last_failure,
+        Some(FailureKind::SpawnFailed(_))
+    ));
     assert_eq!(report.process("plain").unwrap().starts, 0);
 }
 
 #[test]
 fn invalid_process_sets_are_rejected_before_anything_starts() {
     let dir = tempfile::tempdir().unwrap();
-    let start_err = |specs| Supervisor::start(specs, options(dir.path())).err().expect("rejected");
+    let start_err = |specs| {
+        Supervisor::start(specs, options(dir.path()))
+            .err()
+            .expect("rejected")
+    };
     assert!(matches!(start_err(vec![]), SupervisorError::NoProcesses));
     assert!(matches!(
         start_err(vec![sleeper("twin"), sleeper("twin")]),
         SupervisorError::DuplicateName(n) if n == "twin"
     ));
-    assert!(matches!(start_err(vec![sleeper("bad/name")]), SupervisorError::InvalidName(_)));
+    assert!(matches!(
+        start_err(vec![sleeper("bad/name")]),
+        SupervisorError::InvalidName(_)
+    ));
     let missing = start_err(vec![ProcessSpec::new("ghost", "/nonexistent/ghost")]);
     assert!(matches!(&missing, SupervisorError::MissingExecutable { name, .. } if name == "ghost"));
     assert!(missing.to_string().contains("/nonexistent/ghost"));
@@ -460,7 +638,11 @@ fn a_launch_file_drives_the_supervisor() {
     let options = SupervisorOptions::from_settings(&launch.supervisor, dir.path()).unwrap();
     assert_eq!(options.grace_period, Duration::from_millis(500));
     let mut handle = Supervisor::start(specs, options).unwrap();
-    wait(&handle, "all running", all_running(&["world", "agent-5", "agent-2"]));
+    wait(
+        &handle,
+        "all running",
+        all_running(&["world", "agent-5", "agent-2"]),
+    );
     let started: Vec<String> = drain(&handle)
         .into_iter()
         .filter(|e| matches!(e.kind, EventKind::Started { .. }))
@@ -474,5 +656,12 @@ fn a_launch_file_drives_the_supervisor() {
     let report = handle.shutdown().unwrap();
     assert!(report.processes.iter().all(|p| p.starts == 1));
     // Agents are not critical by default, the world is.
-    assert_eq!(report.processes.iter().map(|p| p.critical).collect::<Vec<_>>(), vec![true, false, false]);
+    assert_eq!(
+        report
+            .processes
+            .iter()
+            .map(|p| p.critical)
+            .collect::<Vec<_>>(),
+        vec![true, false, false]
+    );
 }

@@ -11,11 +11,19 @@ fn paper_path() -> std::path::PathBuf {
 }
 
 fn vars(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
-    pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect()
 }
 
 fn paper_vars() -> BTreeMap<String, String> {
-    vars(&[("scenario", "s.toml"), ("run_dir", "/tmp/run"), ("prefix", "px"), ("mode", "live")])
+    vars(&[
+        ("scenario", "s.toml"),
+        ("run_dir", "/tmp/run"),
+        ("prefix", "px"),
+        ("mode", "live"),
+    ])
 }
 
 /// One process with `extra` lines appended to its table.
@@ -24,13 +32,18 @@ fn one_process(extra: &str) -> String {
 }
 
 fn error(text: &str) -> String {
-    LaunchFile::from_toml_str(text).expect_err("the launch file is invalid").to_string()
+    LaunchFile::from_toml_str(text)
+        .expect_err("the launch file is invalid")
+        .to_string()
 }
 
 fn assert_error(text: &str, fragments: &[&str]) {
     let message = error(text);
     for fragment in fragments {
-        assert!(message.contains(fragment), "error `{message}` lacks `{fragment}`");
+        assert!(
+            message.contains(fragment),
+            "error `{message}` lacks `{fragment}`"
+        );
     }
 }
 
@@ -38,12 +51,27 @@ fn assert_error(text: &str, fragments: &[&str]) {
 fn the_paper_launch_file_starts_world_agents_then_base_station() {
     let launch = LaunchFile::load(paper_path()).unwrap();
     assert_eq!(launch.supervisor.robot_lost_grace_s, Some(3.0));
-    assert_eq!(launch.supervisor.grace_period().unwrap(), Duration::from_secs(2));
+    assert_eq!(
+        launch.supervisor.grace_period().unwrap(),
+        Duration::from_secs(2)
+    );
     let specs = launch.expand(&paper_vars(), &[1, 2, 3]).unwrap();
     let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(names, vec!["world", "agent-1", "agent-2", "agent-3", "base_station"]);
+    assert_eq!(
+        names,
+        vec!["world", "agent-1", "agent-2", "agent-3", "base_station"]
+    );
 
-    let common = ["--scenario", "s.toml", "--run-dir", "/tmp/run", "--prefix", "px", "--mode", "live"];
+    let common = [
+        "--scenario",
+        "s.toml",
+        "--run-dir",
+        "/tmp/run",
+        "--prefix",
+        "px",
+        "--mode",
+        "live",
+    ];
     assert_eq!(specs[0].command, "process_sim");
     assert_eq!(specs[0].args, common);
     assert_eq!(specs[4].command, "base_station");
@@ -60,11 +88,18 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
     assert!(specs[0].critical);
     for spec in &specs[1..] {
         assert_eq!(spec.restart, RestartPolicy::OnFailure);
-        assert_eq!((spec.max_restarts, spec.restart_window), (3, Duration::from_secs(30)));
+        assert_eq!(
+            (spec.max_restarts, spec.restart_window),
+            (3, Duration::from_secs(30))
+        );
     }
     assert!(specs[1..4].iter().all(|s| !s.critical));
     assert!(specs[4].critical);
-    assert!(specs.iter().all(|s| s.readiness_timeout == Duration::from_secs(10) && s.wait_ready));
+    assert!(
+        specs
+            .iter()
+            .all(|s| s.readiness_timeout == Duration::from_secs(10) && s.wait_ready)
+    );
 }
 
 #[test]
@@ -93,13 +128,23 @@ fn defaults_overrides_and_escaped_braces() {
     "#;
     let launch = LaunchFile::from_toml_str(text).unwrap();
     assert_eq!(launch.processes[1].for_each, Some(ForEach::Robot));
-    let specs = launch.expand(&vars(&[("x", "X"), ("bin", "/opt")]), &[7]).unwrap();
+    let specs = launch
+        .expand(&vars(&[("x", "X"), ("bin", "/opt")]), &[7])
+        .unwrap();
     let plain = &specs[0];
     assert_eq!(plain.args, vec!["-c", "echo ${HOME} {literal} X"]);
     assert_eq!(plain.restart, RestartPolicy::Never);
     assert_eq!(plain.readiness_timeout, Duration::from_secs(4));
     assert_eq!(plain.liveness_timeout, None);
-    assert_eq!((plain.max_restarts, plain.wait_ready, plain.critical, plain.robot), (3, true, true, None));
+    assert_eq!(
+        (
+            plain.max_restarts,
+            plain.wait_ready,
+            plain.critical,
+            plain.robot
+        ),
+        (3, true, true, None)
+    );
     assert_eq!(plain.backoff_initial, Duration::from_millis(100));
     assert_eq!(plain.backoff_max, Duration::from_secs(2));
 
@@ -107,7 +152,10 @@ fn defaults_overrides_and_escaped_braces() {
     assert_eq!(tuned.name, "tuned-7");
     assert_eq!(tuned.command, "/opt/agent");
     assert_eq!(tuned.env.get("ROBOT").map(String::as_str), Some("r7"));
-    assert_eq!((tuned.restart, tuned.max_restarts), (RestartPolicy::Always, 0));
+    assert_eq!(
+        (tuned.restart, tuned.max_restarts),
+        (RestartPolicy::Always, 0)
+    );
     assert_eq!(tuned.restart_window, Duration::from_secs(5));
     assert_eq!(tuned.backoff_initial, Duration::ZERO);
     assert_eq!(tuned.readiness_timeout, Duration::from_secs(1));
@@ -128,13 +176,24 @@ fn for_each_expands_in_the_given_robot_order_and_over_no_robots() {
     "#;
     let launch = LaunchFile::from_toml_str(text).unwrap();
     let names = |ids: &[u32]| -> Vec<String> {
-        launch.expand(&BTreeMap::new(), ids).unwrap().into_iter().map(|s| s.name).collect()
+        launch
+            .expand(&BTreeMap::new(), ids)
+            .unwrap()
+            .into_iter()
+            .map(|s| s.name)
+            .collect()
     };
     assert_eq!(names(&[3, 1, 2]), vec!["a-3", "a-1", "a-2", "z"]);
     assert_eq!(names(&[]), vec!["z"]);
-    let duplicate_ids = launch.expand(&BTreeMap::new(), &[1, 1]).unwrap_err().to_string();
+    let duplicate_ids = launch
+        .expand(&BTreeMap::new(), &[1, 1])
+        .unwrap_err()
+        .to_string();
     assert!(duplicate_ids.contains("robot id 1"), "{duplicate_ids}");
-    let robot_var = launch.expand(&vars(&[("robot", "9")]), &[1]).unwrap_err().to_string();
+    let robot_var = launch
+        .expand(&vars(&[("robot", "9")]), &[1])
+        .unwrap_err()
+        .to_string();
     assert!(robot_var.contains("`robot`"), "{robot_var}");
 }
 
@@ -145,18 +204,31 @@ fn an_unknown_placeholder_is_named_with_its_field() {
     incomplete.remove("prefix");
     let err = launch.expand(&incomplete, &[1]).unwrap_err();
     match &err {
-        LaunchError::UnknownPlaceholder { field, placeholder, known } => {
+        LaunchError::UnknownPlaceholder {
+            field,
+            placeholder,
+            known,
+        } => {
             assert_eq!(placeholder, "prefix");
             assert_eq!(field, "process[0] (world).args[5]");
-            assert!(known.contains("{scenario}") && !known.contains("{prefix}"), "{known}");
+            assert!(
+                known.contains("{scenario}") && !known.contains("{prefix}"),
+                "{known}"
+            );
         }
         other => panic!("unexpected error {other}"),
     }
     assert!(err.to_string().contains("{prefix}"));
 
     let text = one_process(r#"args = ["{scenaro}"]"#);
-    let err = LaunchFile::from_toml_str(&text).unwrap().expand(&vars(&[("scenario", "s")]), &[]).unwrap_err();
-    assert!(err.to_string().contains("unknown placeholder `{scenaro}`"), "{err}");
+    let err = LaunchFile::from_toml_str(&text)
+        .unwrap()
+        .expand(&vars(&[("scenario", "s")]), &[])
+        .unwrap_err();
+    assert!(
+        err.to_string().contains("unknown placeholder `{scenaro}`"),
+        "{err}"
+    );
     assert!(err.to_string().contains("args[0]"), "{err}");
 }
 
@@ -176,7 +248,10 @@ fn robot_placeholder_rules_are_checked_on_load() {
     );
     // `{robot}` in the args of a non-for_each process has no value at expansion.
     let launch = LaunchFile::from_toml_str(&one_process(r#"args = ["{robot}"]"#)).unwrap();
-    let err = launch.expand(&BTreeMap::new(), &[1]).unwrap_err().to_string();
+    let err = launch
+        .expand(&BTreeMap::new(), &[1])
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("unknown placeholder `{robot}`"), "{err}");
 }
 
@@ -195,49 +270,114 @@ fn duplicate_names_are_rejected_in_the_file_and_after_expansion() {
     "#;
     let launch = LaunchFile::from_toml_str(clash).unwrap();
     assert!(launch.expand(&BTreeMap::new(), &[1]).is_ok());
-    let err = launch.expand(&BTreeMap::new(), &[1, 2]).unwrap_err().to_string();
+    let err = launch
+        .expand(&BTreeMap::new(), &[1, 2])
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("duplicate process name `agent-2`"), "{err}");
 }
 
 #[test]
 fn bad_values_are_rejected_naming_the_field() {
-    assert_error(&one_process(r#"restart = "sometimes""#), &["restart", "sometimes", "on-failure"]);
-    assert_error(&one_process(r#"for_each = "drone""#), &["for_each", "drone"]);
+    assert_error(
+        &one_process(r#"restart = "sometimes""#),
+        &["restart", "sometimes", "on-failure"],
+    );
+    assert_error(
+        &one_process(r#"for_each = "drone""#),
+        &["for_each", "drone"],
+    );
     assert_error(&one_process("max_restarts = -1"), &["max_restarts"]);
-    assert_error(&one_process("colour = \"red\""), &["unknown field `colour`"]);
-    assert_error(&format!("[supervisor]\nspeed = 1.0\n{}", one_process("")), &["unknown field `speed`"]);
+    assert_error(
+        &one_process("colour = \"red\""),
+        &["unknown field `colour`"],
+    );
+    assert_error(
+        &format!("[supervisor]\nspeed = 1.0\n{}", one_process("")),
+        &["unknown field `speed`"],
+    );
     assert_error("[runner]\nx = 1\n", &["unknown field `runner`"]);
     assert_error("[supervisor]\n", &["no [[process]]"]);
     assert_error("[[process]]\nname = \"p\"\n", &["command"]);
-    assert_error(&one_process("").replace("\"p\"", "\"has space\""), &["name", "has space"]);
-    assert_error(&one_process("").replace("\"/bin/true\"", "\" \""), &["command", "empty"]);
-    assert_error(&one_process(r#"args = ["{open"]"#), &["args[0]", "unclosed"]);
+    assert_error(
+        &one_process("").replace("\"p\"", "\"has space\""),
+        &["name", "has space"],
+    );
+    assert_error(
+        &one_process("").replace("\"/bin/true\"", "\" \""),
+        &["command", "empty"],
+    );
+    assert_error(
+        &one_process(r#"args = ["{open"]"#),
+        &["args[0]", "unclosed"],
+    );
     assert_error(&one_process(r#"args = ["a}"]"#), &["args[0]", "unmatched"]);
-    assert_error(&one_process(r#"env = { RESMON_READY_FILE = "x" }"#), &["env.RESMON_READY_FILE", "reserved"]);
+    assert_error(
+        &one_process(r#"env = { RESMON_READY_FILE = "x" }"#),
+        &["env.RESMON_READY_FILE", "reserved"],
+    );
     assert_error("[[process]]\nname = \"p\"\ncommand = 3\n", &["command"]);
 }
 
 #[test]
 fn negative_zero_and_non_finite_durations_are_rejected() {
     let cases = [
-        ("backoff_initial_s = -0.1", "process[0] (p).backoff_initial_s", ">= 0"),
-        ("backoff_max_s = -1.0", "process[0] (p).backoff_max_s", ">= 0"),
-        ("backoff_initial_s = 3.0", "process[0] (p).backoff_max_s", "backoff_initial_s"),
-        ("restart_window_s = 0.0", "process[0] (p).restart_window_s", "> 0"),
-        ("readiness_timeout_s = -2.0", "process[0] (p).readiness_timeout_s", "> 0"),
-        ("liveness_timeout_s = 0.0", "process[0] (p).liveness_timeout_s", "> 0"),
-        ("liveness_timeout_s = nan", "process[0] (p).liveness_timeout_s", "NaN"),
-        ("restart_window_s = inf", "process[0] (p).restart_window_s", "inf"),
+        (
+            "backoff_initial_s = -0.1",
+            "process[0] (p).backoff_initial_s",
+            ">= 0",
+        ),
+        (
+            "backoff_max_s = -1.0",
+            "process[0] (p).backoff_max_s",
+            ">= 0",
+        ),
+        (
+            "backoff_initial_s = 3.0",
+            "process[0] (p).backoff_max_s",
+            "backoff_initial_s",
+        ),
+        (
+            "restart_window_s = 0.0",
+            "process[0] (p).restart_window_s",
+            "> 0",
+        ),
+        (
+            "readiness_timeout_s = -2.0",
+            "process[0] (p).readiness_timeout_s",
+            "> 0",
+        ),
+        (
+            "liveness_timeout_s = 0.0",
+            "process[0] (p).liveness_timeout_s",
+            "> 0",
+        ),
+        (
+            "liveness_timeout_s = nan",
+            "process[0] (p).liveness_timeout_s",
+            "NaN",
+        ),
+        (
+            "restart_window_s = inf",
+            "process[0] (p).restart_window_s",
+            "inf",
+        ),
     ];
     for (line, field, hint) in cases {
         assert_error(&one_process(line), &[field, hint]);
     }
     for (line, field) in [
         ("grace_period_s = -1.0", "supervisor.grace_period_s"),
-        ("readiness_timeout_s = 0.0", "supervisor.readiness_timeout_s"),
+        (
+            "readiness_timeout_s = 0.0",
+            "supervisor.readiness_timeout_s",
+        ),
         ("robot_lost_grace_s = -3.0", "supervisor.robot_lost_grace_s"),
     ] {
-        assert_error(&format!("[supervisor]\n{line}\n{}", one_process("")), &[field]);
+        assert_error(
+            &format!("[supervisor]\n{line}\n{}", one_process("")),
+            &[field],
+        );
     }
 }
 
@@ -250,5 +390,8 @@ fn load_errors_name_the_file() {
     let broken = dir.path().join("broken.toml");
     std::fs::write(&broken, one_process("restart = \"sometimes\"")).unwrap();
     let err = LaunchFile::load(&broken).unwrap_err().to_string();
-    assert!(err.contains("broken.toml") && err.contains("sometimes"), "{err}");
+    assert!(
+        err.contains("broken.toml") && err.contains("sometimes"),
+        "{err}"
+    );
 }

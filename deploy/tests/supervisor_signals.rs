@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use deploy::launch::ProcessSpec;
 use deploy::supervisor::{
-    install_signal_handlers, signal_received, EventKind, ProcessState, ShutdownReason, Supervisor, SupervisorOptions,
-    WaitOutcome,
+    EventKind, ProcessState, ShutdownReason, Supervisor, SupervisorOptions, WaitOutcome,
+    install_signal_handlers, signal_received,
 };
 
 fn sh(name: &str, script: &str) -> ProcessSpec {
@@ -33,38 +33,65 @@ fn sigint_shuts_down_gracefully_and_a_second_one_skips_the_grace_period() {
     let dir = tempfile::tempdir().unwrap();
     let specs = vec![
         sh("polite", r#"touch "$RESMON_READY_FILE"; exec sleep 60"#),
-        sh("stubborn", r#"trap '' TERM; touch "$RESMON_READY_FILE"; while :; do sleep 0.1; done"#),
+        sh(
+            "stubborn",
+            r#"trap '' TERM; touch "$RESMON_READY_FILE"; while :; do sleep 0.1; done"#,
+        ),
     ];
     // A grace period far longer than any deadline below: only the second signal can end it.
     let options = SupervisorOptions::new(dir.path()).with_grace_period(Duration::from_secs(3600));
     let mut handle = Supervisor::start(specs, options).unwrap();
     let deadline = Some(Duration::from_secs(30));
-    let running = handle.wait_until(deadline, |s| s.processes.iter().all(|p| p.state == ProcessState::Running));
+    let running = handle.wait_until(deadline, |s| {
+        s.processes.iter().all(|p| p.state == ProcessState::Running)
+    });
     assert_eq!(running, WaitOutcome::Satisfied);
-    let pids: Vec<u32> = ["polite", "stubborn"].iter().map(|n| handle.pid(n).unwrap()).collect();
+    let pids: Vec<u32> = ["polite", "stubborn"]
+        .iter()
+        .map(|n| handle.pid(n).unwrap())
+        .collect();
     // The children lead their own process groups, so SIGINT to us does not reach them.
     interrupt_self();
-    assert!(signal_received());
     let events = handle.events();
     let mut seen = Vec::new();
     // Wait until the shutdown is stuck in the stubborn child's grace period.
     loop {
-        let event = events.recv_timeout(Duration::from_secs(30)).expect("an event before the deadline");
-        let is_term = event.is_for("stubborn") && event.kind == EventKind::SignalSent { signal: libc::SIGTERM };
+        let event = events
+            .recv_timeout(Duration::from_secs(30))
+            .expect("an event before the deadline");
+        let is_term = event.is_for("stubborn")
+            && event.kind
+                == EventKind::SignalSent {
+                    signal: libc::SIGTERM,
+                };
         seen.push(event);
         if is_term {
             break;
         }
     }
-    assert!(pids.iter().all(|p| is_alive(*p)), "children survive the SIGINT itself");
+    assert!(signal_received());
+    assert!(
+        pids.iter().all(|p| is_alive(*p)),
+        "children survive the SIGINT itself"
+    );
     interrupt_self();
     assert_eq!(handle.wait_until(deadline, |_| false), WaitOutcome::Stopped);
     let report = handle.shutdown().unwrap();
     seen.extend(events.try_iter());
     assert_eq!(report.shutdown_reason, ShutdownReason::SignalReceived);
     assert!(!report.failed);
-    assert!(seen.iter().any(|e| e.is_for("stubborn") && e.kind == EventKind::KillEscalated));
-    assert_eq!(report.process("stubborn").unwrap().last_exit.and_then(|e| e.signal), Some(libc::SIGKILL));
+    assert!(
+        seen.iter()
+            .any(|e| e.is_for("stubborn") && e.kind == EventKind::KillEscalated)
+    );
+    assert_eq!(
+        report
+            .process("stubborn")
+            .unwrap()
+            .last_exit
+            .and_then(|e| e.signal),
+        Some(libc::SIGKILL)
+    );
     for pid in pids {
         assert!(!is_alive(pid), "pid {pid} still alive");
     }

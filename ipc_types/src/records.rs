@@ -52,6 +52,9 @@ pub enum BaseRecord {
     },
     /// Every edge of the desired graph of `epoch` is realised by the poses of `tick`.
     Assembled { epoch: u64, tick: u64 },
+    /// Robots were declared lost (silent past the grace period) or came back, and the team
+    /// was re-planned.
+    TeamChanged { tick: u64, lost: Vec<usize>, rejoined: Vec<usize>, added: Vec<[usize; 2]>, removed: Vec<[usize; 2]>, epoch: u64, alive: Vec<usize> },
 }
 
 /// Message counters of one process, written when it exits.

@@ -158,8 +158,14 @@ pub enum WaitEnd {
     Terminate,
 }
 
+/// Longest a wait sleeps before `ready` runs again without an event: a restarted peer's new
+/// subscriber only gets a publisher's history once that publisher updates its connections, which
+/// `ready` does, so a waiting process must look up now and then even when nothing arrives.
+pub const WAIT_SLICE: Duration = Duration::from_millis(25);
+
 /// Blocks on `waitset` until `ready()` holds, `deadline` passes or a termination signal arrives.
-/// `ready` is called first and after every wake-up; it should drain the inboxes it looks at.
+/// `ready` is called first, after every wake-up and at least every `WAIT_SLICE`; it should drain
+/// the inboxes it looks at.
 pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
     loop {
         if ready() {
@@ -170,7 +176,7 @@ pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready:
             return Ok(WaitEnd::Deadline);
         }
         let result = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, deadline - now)
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, (deadline - now).min(WAIT_SLICE))
             .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "wait", source: Box::new(e) })?;
         if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
             return Ok(WaitEnd::Terminate);

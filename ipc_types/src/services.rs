@@ -239,10 +239,12 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
     let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
     let many = n + EXTRA_PORTS;
     let (max_publishers, max_subscribers, history_size, buffer) = match channel {
-        Channel::WorldTick => (FEW_PORTS, many, 0, TICK_BACKLOG),
+        // A restarted agent gets the tick in progress at once (the world waits for its answer).
+        Channel::WorldTick => (FEW_PORTS, many, 1, TICK_BACKLOG),
         Channel::WorldTruth => (FEW_PORTS, FEW_PORTS, 0, TICK_BACKLOG),
         Channel::AgentCommand => (many, many, 0, TICK_BACKLOG),
-        Channel::AgentMeasurement => (many, many, 0, TICK_BACKLOG),
+        // ... and each neighbour's latest measurement, which it needs for that tick.
+        Channel::AgentMeasurement => (many, many, 1, TICK_BACKLOG),
         Channel::AgentStatus => (many, many, 0, TICK_BACKLOG),
         Channel::FaultReport => (many, many, 0, FAULT_BACKLOG),
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),

@@ -103,6 +103,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Mode::Realtime => started + period * (t as u32 + 1),
         };
         let end = wait_until(&waitset, tick_deadline, || {
+            // A restarted agent gets this tick from the history.
+            let _ = tick_out.update_connections();
             commands.drain(&ctx, |c| {
                 if c.tick == t {
                     answered |= 1u128 << c.robot;

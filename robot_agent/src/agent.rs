@@ -54,7 +54,7 @@ pub struct GraphInForce {
 }
 
 /// A fault report to send (again).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct OutgoingReport {
     pub sensor: usize,
     pub detected_tick: u64,
@@ -65,6 +65,17 @@ pub struct OutgoingReport {
 struct PendingReport {
     report: OutgoingReport,
     last_sent: Option<u64>,
+}
+
+/// What an agent must not forget across a crash: its fault detection and the reports the base
+/// station has not acknowledged (saved under RUN_DIR/data/ whenever it changes).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AgentState {
+    pub robot: usize,
+    pub believed_healthy: SensorSet,
+    pub missing_for: Vec<u64>,
+    pub pending: Vec<OutgoingReport>,
+    pub next_report_id: u64,
 }
 
 /// What an agent does at the end of a tick.
@@ -163,12 +174,54 @@ impl AgentCore {
         self.pending.len()
     }
 
-    /// Adopts a newer desired graph; older or equal epochs are ignored.
+    /// Adopts a newer desired graph; older or equal epochs are ignored. The base station's Γ
+    /// also tells a restarted agent which of its sensors have already been declared failed.
     pub fn adopt_graph(&mut self, g: GraphInForce) -> bool {
         if g.epoch <= self.in_force.epoch && self.in_force.epoch != 0 {
             return false;
         }
+        if let Some(&mine) = g.resources.get(self.me) {
+            self.believed_healthy &= mine;
+        }
         self.in_force = g;
+        true
+    }
+
+    /// The state to persist; `restore` brings it back after a restart.
+    pub fn state(&self) -> AgentState {
+        AgentState {
+            robot: self.me,
+            believed_healthy: self.believed_healthy,
+            missing_for: self.missing_for.clone(),
+            pending: self.pending.iter().map(|p| p.report).collect(),
+            next_report_id: self.next_report_id,
+        }
+    }
+
+    /// Restores a saved state (ignored if it belongs to another robot or catalogue). Pending
+    /// reports are sent again at the next tick.
+    pub fn restore(&mut self, st: &AgentState) -> bool {
+        if st.robot != self.me || st.missing_for.len() != self.missing_for.len() {
+            return false;
+        }
+        self.believed_healthy &= st.believed_healthy;
+        self.missing_for = st.missing_for.clone();
+        self.pending = st.pending.iter().map(|&report| PendingReport { report, last_sent: None }).collect();
+        self.next_report_id = self.next_report_id.max(st.next_report_id);
+        true
+    }
+
+    /// Restarts the estimator from an estimate recorded at `tick` (the prior covariance again).
+    pub fn restore_estimate(&mut self, tick: u64, estimate: &[f64]) -> bool {
+        if estimate.len() != self.model.state_dim() || estimate.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        let n = estimate.len();
+        let p0 = DMatrix::identity(n, n) * INITIAL_ESTIMATE_STD.powi(2);
+        if self.kf.reset(DVector::from_column_slice(estimate), p0).is_err() {
+            return false;
+        }
+        self.last_tick = Some(tick);
         true
     }
 
@@ -358,6 +411,37 @@ mod tests {
         let bad = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 4] };
         let own = a.observe_own(2, 0b11, &[0.0; 10]);
         assert!(!a.finish_tick(2, &poses, &own, &[bad]).oho);
+    }
+
+    #[test]
+    fn a_restored_agent_resends_unacknowledged_reports_with_their_original_tick() {
+        let s = paper();
+        let poses = s.initial_poses();
+        let mut a = AgentCore::new(&s, 6).unwrap();
+        for t in 150..153 {
+            let own = a.observe_own(t, 0, &[]);
+            let _ = a.finish_tick(t, &poses, &own, &[]);
+        }
+        let saved = serde_json::to_string(&a.state()).unwrap();
+        // The process dies; a new one restores the saved state.
+        let mut b = AgentCore::new(&s, 6).unwrap();
+        assert!(b.restore(&serde_json::from_str(&saved).unwrap()));
+        assert!(b.restore_estimate(152, a.estimate().as_slice()));
+        let own = b.observe_own(153, 0, &[]);
+        let out = b.finish_tick(153, &poses, &own, &[]);
+        assert_eq!(out.reports, vec![OutgoingReport { sensor: 3, detected_tick: 150, report_id: 1 }]);
+        assert_eq!(b.believed_healthy(), 0);
+        assert!(!AgentCore::new(&s, 5).unwrap().restore(&b.state()), "another robot's state is refused");
+    }
+
+    #[test]
+    fn the_base_stations_resources_tell_a_restarted_agent_its_failed_sensors() {
+        let s = paper();
+        let mut a = AgentCore::new(&s, 0).unwrap(); // robot 1: sensors 1, 2
+        let mut resources = s.initial_resources.clone();
+        resources[0] = 0b10;
+        a.adopt_graph(GraphInForce { epoch: 5, graph: s.initial_graph.clone(), resources, alive: all_robots(9) });
+        assert_eq!(a.believed_healthy(), 0b10);
     }
 
     #[test]

@@ -6,7 +6,7 @@ use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
-use robot_agent::agent::{AgentCore, GraphInForce, Rows};
+use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
 use std::collections::BTreeMap;
 use std::process::ExitCode;
@@ -30,6 +30,8 @@ struct Args {
 const HELLO_TICK: u64 = u64::MAX;
 /// Realtime mode: how long to wait for neighbours' measurements of a tick.
 const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
+/// Records are flushed every this many ticks.
+const RECORD_FLUSH_TICKS: u64 = 10;
 /// How long to wait for the next tick before checking again (the world may still be starting).
 const IDLE_WAIT: Duration = Duration::from_secs(1);
 
@@ -79,7 +81,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let _g2 = waitset.attach_notification(shares_in.listener())?;
     let _g3 = waitset.attach_notification(graphs_in.listener())?;
     let _g4 = waitset.attach_notification(acks_in.listener())?;
-    let mut records = JsonlWriter::append(&data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot)))?;
+    let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
+    let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
+    restore_after_restart(&mut core, &records_path, &state_path);
+    let mut saved_state = core.state();
+    let mut records = JsonlWriter::append(&records_path)?;
 
     let mut status = Box::new(AgentStatus::zeroed());
     status.robot = me as u32;
@@ -95,6 +101,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
+            // A restarted neighbour gets our last measurement from the history.
+            let _ = share_out.update_connections();
             graphs_in.drain(&ctx, |g| {
                 core.adopt_graph(graph_in_force(g));
             });
@@ -143,6 +151,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Mode::Realtime => REALTIME_SHARE_WAIT,
         };
         let end = wait_until(&waitset, Instant::now() + wait, || {
+            // A restarted neighbour gets our measurement of this tick from the history.
+            let _ = share_out.update_connections();
             collect_shares(&shares_in, &ctx, me, &core, &mut shared);
             let have = shared.get(&t).map(|v| v.iter().fold(0u128, |m, r| m | 1u128 << r.robot)).unwrap_or(0);
             expected.iter().all(|&j| have & (1u128 << j) != 0)
@@ -159,6 +169,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             warn!("tick {t}: missing measurements from {:?}", expected.iter().filter(|j| !this_tick.iter().any(|r| r.robot == **j)).map(|j| j + 1).collect::<Vec<_>>());
         }
         let out = core.finish_tick(t, poses, &own, &this_tick);
+        let state = core.state();
+        if state != saved_state {
+            save_state(&state_path, &state);
+            saved_state = state;
+        }
 
         for r in &out.reports {
             report_out.send(&FaultReport { robot: me as u32, sensor: r.sensor as u32, detected_tick: r.detected_tick, report_id: r.report_id })?;
@@ -175,6 +190,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         status.set_estimate(core.estimate().as_slice())?;
         status.unacked_reports = core.unacked_reports() as u32;
         status_out.send(&status)?;
+        // Flushed every few ticks so a restarted agent finds a recent estimate.
+        if t % RECORD_FLUSH_TICKS == 0 {
+            records.flush()?;
+        }
         records.write(&AgentRecord {
             tick: t,
             robot: args.robot,
@@ -199,6 +218,34 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     stats.write(shell.run_dir())?;
     Ok(())
+}
+
+/// After a crash: the saved fault-detection state and unacknowledged reports, and the last
+/// recorded estimate (the filter restarts from it with the prior covariance).
+fn restore_after_restart(core: &mut AgentCore, records: &std::path::Path, state: &std::path::Path) {
+    if let Ok(text) = std::fs::read_to_string(state) {
+        match serde_json::from_str::<AgentState>(&text) {
+            Ok(st) if core.restore(&st) => info!("restored fault state: {} unacknowledged reports", st.pending.len()),
+            Ok(_) => warn!("{} belongs to another robot; ignored", state.display()),
+            Err(e) => warn!("cannot read {}: {e}; starting fresh", state.display()),
+        }
+    }
+    if let Ok(list) = ipc_types::records::read_jsonl::<AgentRecord>(records) {
+        if let Some(last) = list.last() {
+            if core.restore_estimate(last.tick, &last.estimate) {
+                info!("restored the estimate of tick {}", last.tick);
+            }
+        }
+    }
+}
+
+/// Saves the agent's state atomically (write, then rename).
+fn save_state(path: &std::path::Path, st: &AgentState) {
+    let tmp = path.with_extension("json.tmp");
+    let ok = serde_json::to_vec(st).ok().and_then(|bytes| std::fs::write(&tmp, bytes).ok()).and_then(|_| std::fs::rename(&tmp, path).ok());
+    if ok.is_none() {
+        warn!("cannot save {}", path.display());
+    }
 }
 
 /// Files others' shared measurements by tick, dropping ones whose rows do not match their sensors.

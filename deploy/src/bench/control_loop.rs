@@ -1,0 +1,708 @@
+//! The control-loop benchmark.
+//!
+//! 1. The whole process set (`resmon run`: world, N agents, base station) on generated scenarios
+//!    with the paper's process, in lockstep: ticks per second and the world's tick latency
+//!    (publishing a tick → every command and the base station's graph of that tick), CPU per
+//!    agent and tick, peak resident memory of each kind of process, and the shared memory of
+//!    the run's files in /dev/shm (sampled while it runs).
+//! 2. The same team in realtime mode at 1/time_step (30 Hz): the CPU share of an agent with
+//!    nothing to do but its per-tick work.
+//! 3. The pieces of one tick, in this process: the world's sense + step, the WorldTick fan-out
+//!    (one 68 KiB publish, N receives with the copy each agent makes), the measurement fan-out
+//!    (N publishers × N subscribers, validated), each agent's Kalman predict + update, its FCBF
+//!    QP, and its whole `AgentCore::finish_tick`.
+//!
+//! An agent's CPU per tick is its CPU time from readiness (its ready file, sampled from
+//! /proc/PID/task/*/schedstat) to exit (getrusage, in its stats file), divided by the ticks.
+
+use super::stats::{human_bytes, text_table, Percentiles};
+use super::{sys, BenchError, PrefixGuard};
+use crate::cmd_run::{self, RunArgs};
+use ipc_types::records::{data_path, ProcessStats};
+use ipc_types::runtime::{validation_context, Mode};
+use ipc_types::{iceoryx2_file_prefix, Inbox, Outbox, SharedMeasurement, WorldTick};
+use nalgebra::{DMatrix, DVector};
+use robot_agent::agent::{AgentCore, Rows, INITIAL_ESTIMATE_STD};
+use robot_agent::controller::{Arena, FcbfController, FcbfParams};
+use robot_agent::estimator::KalmanFilter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use team_model::linalg::stack_rows;
+use team_model::scenario::RobotSpec;
+use team_model::sensors::set_members;
+use team_model::Scenario;
+
+/// Team sizes of a full run.
+pub const DEFAULT_ROBOTS: [usize; 4] = [9, 16, 32, 64];
+/// Lockstep ticks per team size (full / quick).
+pub const DEFAULT_TICKS: u64 = 500;
+pub const QUICK_TICKS: u64 = 60;
+/// Realtime ticks (full: 10 s at 30 Hz / quick: 1 s).
+pub const DEFAULT_REALTIME_TICKS: u64 = 300;
+pub const QUICK_REALTIME_TICKS: u64 = 30;
+/// Repetitions of each in-process piece (full / quick).
+pub const DEFAULT_PIECE_ITERATIONS: usize = 200;
+pub const QUICK_PIECE_ITERATIONS: usize = 20;
+/// Smallest grid spacing of a generated team (m).
+pub const MIN_SPACING: f64 = 0.25;
+/// Largest grid spacing: keeps every pair's distance clear of Δ = 0.8 m (0.35·√5 ≈ 0.78).
+const MAX_SPACING: f64 = 0.35;
+/// Distance of the outermost robots from the arena walls (m).
+const WALL_MARGIN: f64 = 0.2;
+/// How often the sampler looks at /dev/shm and the ready files.
+const SAMPLE_PERIOD: Duration = Duration::from_millis(5);
+
+/// `resmon bench loop`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LoopBenchArgs {
+    /// N = 9 only, short runs, few piece repetitions (CI: checks that every figure is produced).
+    #[arg(long)]
+    pub quick: bool,
+    /// Output directory for loop.csv, loop_pieces.csv, loop_memory.csv, loop.png and the runs.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Team sizes, comma-separated (default 9,16,32,64; quick 9).
+    #[arg(long, value_delimiter = ',')]
+    pub robots: Vec<usize>,
+    /// Lockstep ticks per team size (default 500, quick 60).
+    #[arg(long)]
+    pub ticks: Option<u64>,
+    /// Realtime ticks of the smallest team (default 300 = 10 s, quick 30).
+    #[arg(long)]
+    pub realtime_ticks: Option<u64>,
+    /// Repetitions of each in-process piece timing (default 200, quick 20).
+    #[arg(long)]
+    pub piece_iterations: Option<usize>,
+    /// Directory of process_sim, robot_agent and base_station (default: next to this executable).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+/// Peak memory of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Memory {
+    pub world_rss_kib: u64,
+    /// The largest of the agents.
+    pub agent_rss_kib: u64,
+    pub base_rss_kib: u64,
+    /// Largest sum of the run's /dev/shm file sizes seen while it ran.
+    pub shm_bytes: u64,
+    /// Largest sum of their allocated (touched) bytes.
+    pub shm_allocated_bytes: u64,
+}
+
+/// One run of the process set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopRow {
+    pub robots: usize,
+    /// "lockstep" or "realtime".
+    pub mode: &'static str,
+    pub ticks: u64,
+    pub ticks_per_s: f64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    /// Mean over agents of CPU time per tick, from readiness to exit.
+    pub cpu_us_per_agent_tick: f64,
+    /// Mean over agents of CPU time / wall time of the tick loop.
+    pub agent_cpu_share: f64,
+    /// False when the agents' CPU at readiness could not be sampled: the CPU figures then
+    /// include start-up.
+    pub cpu_excludes_startup: bool,
+    pub deadline_misses: u64,
+    pub memory: Memory,
+}
+
+/// One timed piece of a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PieceRow {
+    pub robots: usize,
+    pub piece: &'static str,
+    /// "per agent" or "per tick" (whole team).
+    pub scope: &'static str,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub mean_us: f64,
+}
+
+/// What `resmon bench loop` produced.
+#[derive(Debug, Clone)]
+pub struct LoopReport {
+    pub table: String,
+    pub rows: Vec<LoopRow>,
+    pub pieces: Vec<PieceRow>,
+    pub out_dir: PathBuf,
+    /// loop.csv, loop_pieces.csv, loop_memory.csv, loop.png.
+    pub files: Vec<PathBuf>,
+}
+
+/// Runs the benchmark and writes its files.
+pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
+    let out_dir = super::output_dir(args.out.as_deref())?.canonicalize().map_err(BenchError::io("cannot resolve the output directory"))?;
+    let robots: Vec<usize> = if !args.robots.is_empty() {
+        args.robots.clone()
+    } else if args.quick {
+        vec![9]
+    } else {
+        DEFAULT_ROBOTS.to_vec()
+    };
+    let ticks = args.ticks.unwrap_or(if args.quick { QUICK_TICKS } else { DEFAULT_TICKS });
+    let realtime_ticks = args.realtime_ticks.unwrap_or(if args.quick { QUICK_REALTIME_TICKS } else { DEFAULT_REALTIME_TICKS });
+    let piece_iterations = args.piece_iterations.unwrap_or(if args.quick { QUICK_PIECE_ITERATIONS } else { DEFAULT_PIECE_ITERATIONS });
+    if ticks == 0 || realtime_ticks == 0 || piece_iterations == 0 {
+        return Err(BenchError::Argument("--ticks, --realtime-ticks and --piece-iterations must be at least 1".into()));
+    }
+    for &n in &robots {
+        if !(2..=ipc_types::MAX_ROBOTS).contains(&n) {
+            return Err(BenchError::Argument(format!("--robots {n}: a team has 2..={} robots", ipc_types::MAX_ROBOTS)));
+        }
+    }
+    let bin_dir = super::binary_dir(args.bin_dir.as_deref(), "robot_agent")?;
+    for needed in ["process_sim", "base_station"] {
+        if !bin_dir.join(needed).exists() {
+            return Err(BenchError::Missing(format!("{} is missing; build the workspace binaries in this profile first", bin_dir.join(needed).display())));
+        }
+    }
+
+    let mut rows = Vec::new();
+    let mut pieces = Vec::new();
+    for &n in &robots {
+        let scenario = generated_scenario(n, ticks)?;
+        pieces.extend(time_pieces(&scenario, piece_iterations)?);
+        rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir)?);
+    }
+    let smallest = robots.iter().copied().min().unwrap_or(9);
+    rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir)?);
+
+    let files = vec![out_dir.join("loop.csv"), out_dir.join("loop_pieces.csv"), out_dir.join("loop_memory.csv"), out_dir.join("loop.png")];
+    super::write_file(&files[0], &loop_csv(&rows))?;
+    super::write_file(&files[1], &pieces_csv(&pieces))?;
+    super::write_file(&files[2], &memory_csv(&rows))?;
+    super::plot::ticks_per_second(&files[3], &rows)?;
+    let mut table = format!("resmon bench loop: generated teams with the paper's process, {ticks} lockstep ticks each, realtime {realtime_ticks} ticks\n");
+    table.push_str(&super::machine_description());
+    table.push_str(&format!("\nOPENBLAS_NUM_THREADS={}\n\n", std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())));
+    table.push_str(&render(&rows, &pieces));
+    table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));
+    Ok(LoopReport { table, rows, pieces, out_dir, files })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Generated scenarios.
+
+/// Grid positions of `n` robots centred in `arena`, row by row; fails if the spacing would be
+/// below [`MIN_SPACING`].
+pub fn grid_positions(n: usize, arena: [f64; 4]) -> Result<Vec<[f64; 2]>, BenchError> {
+    let [x0, x1, y0, y1] = arena;
+    let (w, h) = (x1 - x0 - 2.0 * WALL_MARGIN, y1 - y0 - 2.0 * WALL_MARGIN);
+    let cols = ((n as f64 * w / h).sqrt().ceil() as usize).clamp(1, n.max(1));
+    let rows = n.div_ceil(cols);
+    let fit = |span: f64, count: usize| if count > 1 { span / (count - 1) as f64 } else { f64::INFINITY };
+    let spacing = MAX_SPACING.min(fit(w, cols)).min(fit(h, rows));
+    if spacing < MIN_SPACING {
+        return Err(BenchError::Argument(format!("{n} robots do not fit the arena {arena:?} with {MIN_SPACING} m spacing")));
+    }
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let left = cx - spacing * (cols - 1) as f64 / 2.0;
+    let bottom = cy - spacing * (rows - 1) as f64 / 2.0;
+    Ok((0..n).map(|i| [left + spacing * (i % cols) as f64, bottom + spacing * (i / cols) as f64]).collect())
+}
+
+/// 1-based sensors of robot `i` (0-based): sensor i mod 5 + 1, and every other robot a second
+/// one, so every five consecutive robots carry all five sensor types.
+fn sensors_of(i: usize, sensor_types: usize) -> Vec<usize> {
+    let mut s = vec![i % sensor_types + 1];
+    if i % 2 == 0 {
+        let second = (i + 2) % sensor_types + 1;
+        if second != s[0] {
+            s.push(second);
+        }
+    }
+    s
+}
+
+/// The paper's scenario (process, sensors, noise, Δ, arena) with `n` robots on a grid, no
+/// failures, `ticks` ticks and the Δ-disk graph of the initial poses.
+pub fn generated_scenario(n: usize, ticks: u64) -> Result<Scenario, BenchError> {
+    let paper = crate::scenarios::load_scenario(None)?;
+    let mut file = paper.file.clone();
+    let sensor_types = paper.team.sensor_count();
+    file.team.ticks = ticks;
+    file.team.initial_edges = None;
+    file.failures = Vec::new();
+    file.robots = grid_positions(n, file.team.arena)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, [x, y])| RobotSpec { id: i + 1, pose: [x, y, 0.0], sensors: sensors_of(i, sensor_types) })
+        .collect();
+    Ok(Scenario::from_file(file, &format!("generated {n}-robot scenario"))?)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Whole-process-set runs.
+
+/// What the sampler thread saw during a run.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sampled {
+    shm_bytes: u64,
+    shm_allocated_bytes: u64,
+    /// Sum over agents of their CPU time when every process was ready.
+    agents_cpu_at_ready_ns: Option<u64>,
+}
+
+/// Samples /dev/shm and, once all ready files exist, the agents' CPU time.
+struct Sampler {
+    stop: Arc<AtomicBool>,
+    handle: JoinHandle<Sampled>,
+}
+
+impl Sampler {
+    fn start(prefix: &str, run_dir: &Path, robots: usize) -> Result<Self, BenchError> {
+        let file_prefix = iceoryx2_file_prefix(prefix)?;
+        let prefix = prefix.to_string();
+        let ready_files: Vec<PathBuf> =
+            ["world".to_string(), "base_station".to_string()].into_iter().chain((1..=robots).map(|i| format!("agent-{i}"))).map(|name| run_dir.join("run").join(format!("{name}.ready"))).collect();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_flag = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let mut s = Sampled::default();
+            while !stop_flag.load(Ordering::Relaxed) {
+                let (size, allocated) = sys::shared_memory_of(Path::new("/dev/shm"), &file_prefix);
+                s.shm_bytes = s.shm_bytes.max(size);
+                s.shm_allocated_bytes = s.shm_allocated_bytes.max(allocated);
+                if s.agents_cpu_at_ready_ns.is_none() && ready_files.iter().all(|f| f.exists()) {
+                    let pids = sys::find_processes("robot_agent", "--prefix", &prefix);
+                    if pids.len() == robots {
+                        let cpu: Option<Vec<u64>> = pids.iter().map(|&p| sys::process_cpu_ns(p)).collect();
+                        s.agents_cpu_at_ready_ns = cpu.map(|v| v.iter().sum());
+                    }
+                }
+                std::thread::sleep(SAMPLE_PERIOD);
+            }
+            s
+        });
+        Ok(Self { stop, handle })
+    }
+
+    fn finish(self) -> Sampled {
+        self.stop.store(true, Ordering::Relaxed);
+        self.handle.join().unwrap_or_default()
+    }
+}
+
+fn read_stats(run_dir: &Path, process: &str) -> Result<ProcessStats, BenchError> {
+    let path = data_path(run_dir, &format!("{process}.stats.json"));
+    let text = std::fs::read_to_string(&path).map_err(BenchError::io(format!("cannot read {}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| BenchError::Missing(format!("{}: {e}", path.display())))
+}
+
+/// Runs the process set once on `scenario` and collects its figures.
+fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> Result<LoopRow, BenchError> {
+    let n = scenario.robot_count();
+    let run_dir = out_dir.join(format!("run-{mode}-{n}"));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    std::fs::create_dir_all(&run_dir).map_err(BenchError::io(format!("cannot create {}", run_dir.display())))?;
+    let scenario_path = out_dir.join(format!("scenario-{n}-robots-{}-ticks.toml", scenario.file.team.ticks));
+    super::write_file(&scenario_path, &scenario.to_toml())?;
+    let guard = PrefixGuard::new("loop");
+    let sampler = Sampler::start(&guard.prefix, &run_dir, n)?;
+    let args = RunArgs {
+        scenario: Some(scenario_path),
+        mode,
+        out: Some(run_dir.clone()),
+        quiet: true,
+        launch: None,
+        bin_dir: Some(bin_dir.to_path_buf()),
+        prefix: Some(guard.prefix.clone()),
+    };
+    let result = cmd_run::run(&args);
+    let sampled = sampler.finish();
+    result.map_err(|source| BenchError::Run { robots: n, mode: mode.to_string(), source })?;
+
+    let world = read_stats(&run_dir, "world")?;
+    let base = read_stats(&run_dir, "base_station")?;
+    let agents: Vec<ProcessStats> = (1..=n).map(|i| read_stats(&run_dir, &format!("agent-{i}"))).collect::<Result<_, _>>()?;
+    let latency = world.tick_latency_us.clone().ok_or_else(|| BenchError::Missing("the world's stats have no tick latency".into()))?;
+    let agents_cpu_ns: f64 = agents.iter().map(|a| a.cpu_ms * 1e6).sum();
+    let loop_cpu_ns = match sampled.agents_cpu_at_ready_ns {
+        Some(at_ready) => (agents_cpu_ns - at_ready as f64).max(0.0),
+        None => agents_cpu_ns,
+    };
+    let ticks = latency.count.max(1);
+    let loop_s = if latency.per_second > 0.0 { latency.count as f64 / latency.per_second } else { f64::NAN };
+    Ok(LoopRow {
+        robots: n,
+        mode: if mode == Mode::Lockstep { "lockstep" } else { "realtime" },
+        ticks: latency.count,
+        ticks_per_s: latency.per_second,
+        p50_us: latency.p50_us,
+        p90_us: latency.p90_us,
+        p99_us: latency.p99_us,
+        max_us: latency.max_us,
+        cpu_us_per_agent_tick: loop_cpu_ns / 1e3 / n as f64 / ticks as f64,
+        agent_cpu_share: loop_cpu_ns / 1e9 / n as f64 / loop_s,
+        cpu_excludes_startup: sampled.agents_cpu_at_ready_ns.is_some(),
+        deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
+        memory: Memory {
+            world_rss_kib: world.max_rss_kib,
+            agent_rss_kib: agents.iter().map(|a| a.max_rss_kib).max().unwrap_or(0),
+            base_rss_kib: base.max_rss_kib,
+            shm_bytes: sampled.shm_bytes,
+            shm_allocated_bytes: sampled.shm_allocated_bytes,
+        },
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// The pieces of one tick, in this process.
+
+fn micros(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e6
+}
+
+fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> Result<PieceRow, BenchError> {
+    let p = Percentiles::of(samples_us).ok_or_else(|| BenchError::Missing(format!("no finite timings of {piece}")))?;
+    Ok(PieceRow { robots, piece, scope, p50_us: p.p50, p90_us: p.p90, mean_us: p.mean })
+}
+
+/// Times every piece of a tick for `s`'s team, `iterations` times.
+pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, BenchError> {
+    let n = s.robot_count();
+    let poses = s.initial_poses();
+    let mut out = Vec::new();
+
+    // The world: sense, fill the 68 KiB WorldTick, step.
+    let mut world = process_sim::world::World::from_scenario(s).map_err(|e| BenchError::Missing(format!("world: {e}")))?;
+    let mut tick = zeroed_world_tick();
+    let samples: Vec<f64> = (0..iterations)
+        .map(|_| {
+            let t = Instant::now();
+            let readings = world.sense();
+            let filled = fill_tick(&mut tick, &world, &readings, s.drones.unwrap_or(0));
+            world.step();
+            filled.map(|_| micros(t.elapsed()))
+        })
+        .collect::<Result<_, _>>()?;
+    out.push(piece(n, "world sense + step", "per tick", &samples)?);
+
+    let (tick_fanout, share_fanout) = time_fanouts(s, &tick, iterations)?;
+    out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
+    out.push(piece(n, "measurement fan-out (N → N)", "per tick", &share_fanout)?);
+
+    // Kalman predict + update with the rows of the robot and its neighbours, as in finish_tick.
+    let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
+    let dim = s.team.state_dim();
+    let q = DMatrix::identity(dim, dim) * s.file.process.process_noise_std.powi(2);
+    let p0 = DMatrix::identity(dim, dim) * INITIAL_ESTIMATE_STD.powi(2);
+    let meas_std = s.file.process.measurement_noise_std.max(1e-6);
+    let mut kf_samples = Vec::with_capacity(iterations * n);
+    let mut qp_samples = Vec::with_capacity(iterations * n);
+    let mut tick_samples = Vec::with_capacity(iterations * n);
+    let mut rows_seen = Vec::with_capacity(n);
+    let [x_min, x_max, y_min, y_max] = s.file.team.arena;
+    let params = FcbfParams { delta: s.file.team.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
+    for me in 0..n {
+        let neighbours: Vec<usize> = s.initial_graph.neighbours(me).collect();
+        let blocks: Vec<&DMatrix<f64>> = std::iter::once(me).chain(neighbours.iter().copied()).flat_map(|j| set_members(s.initial_resources[j]).map(|k| s.team.sensor_matrix(k))).collect();
+        let h = stack_rows(&blocks, dim);
+        rows_seen.push(h.nrows() as f64);
+        let x0 = DVector::from_vec(s.initial_state.clone());
+        let z = &h * &x0;
+        let mut kf = KalmanFilter::new(ad.clone(), bd.clone(), q.clone(), x0, p0.clone())?;
+        let u = DVector::from_element(bd.ncols(), 0.1);
+        let mut controller = FcbfController::new(params)?;
+        let mut core = AgentCore::new(s, me)?;
+        let own_sensors = s.initial_resources[me];
+        let own_values = vec![0.0; core.rows_for(own_sensors)];
+        let fused: Vec<Rows> = core.fused_neighbours(&poses).into_iter().map(|j| Rows { robot: j, sensors: s.initial_resources[j], values: vec![0.0; core.rows_for(s.initial_resources[j])] }).collect();
+        for it in 0..iterations {
+            let t = Instant::now();
+            kf.predict(&u)?;
+            kf.update(&h, &z, meas_std)?;
+            kf_samples.push(micros(t.elapsed()));
+
+            let t = Instant::now();
+            let outcome = controller.compute(me, &poses, &neighbours)?;
+            qp_samples.push(micros(t.elapsed()));
+            std::hint::black_box(outcome);
+
+            let t = Instant::now();
+            let own = core.observe_own(it as u64, own_sensors, &own_values);
+            let done = core.finish_tick(it as u64, &poses, &own, &fused);
+            tick_samples.push(micros(t.elapsed()));
+            std::hint::black_box(done);
+        }
+    }
+    out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples)?);
+    out.push(piece(n, "FCBF QP (clarabel)", "per agent", &qp_samples)?);
+    out.push(piece(n, "agent finish_tick (KF + QP + Gramians/OHO)", "per agent", &tick_samples)?);
+    let rows = Percentiles::of(&rows_seen).ok_or_else(|| BenchError::Missing("no measurement rows".into()))?;
+    out.push(PieceRow { robots: n, piece: "measurement rows fused per agent (count)", scope: "per agent", p50_us: rows.p50, p90_us: rows.p90, mean_us: rows.mean });
+    Ok(out)
+}
+
+fn zeroed_world_tick() -> Box<WorldTick> {
+    Box::new(WorldTick::zeroed())
+}
+
+/// The WorldTick of the world's current state, as process_sim fills it.
+fn fill_tick(msg: &mut WorldTick, world: &process_sim::world::World, readings: &[process_sim::world::Readings], drones: usize) -> Result<(), BenchError> {
+    msg.tick = world.tick();
+    msg.time_s = world.time();
+    msg.robot_count = readings.len() as u32;
+    msg.drone_count = drones as u32;
+    msg.flags = 0;
+    msg.alive = robot_agent::agent::all_robots(readings.len());
+    for (i, (r, p)) in readings.iter().zip(world.poses()).enumerate() {
+        msg.poses[i] = *p;
+        msg.readings[i].set(r.sensors, &r.rows)?;
+    }
+    Ok(())
+}
+
+/// (WorldTick fan-out, measurement fan-out) timings in µs per tick: one process holds the
+/// world's publisher, every agent's publisher and every agent's subscribers.
+fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Vec<f64>, Vec<f64>), BenchError> {
+    let n = s.robot_count();
+    let guard = PrefixGuard::new("pieces");
+    let config = ipc_types::iceoryx2_config(&guard.prefix, n as u32)?;
+    let names = ipc_types::ServiceNames::new(&guard.prefix)?;
+    let ctx = validation_context(s)?;
+    let node = ipc_types::create_node(&config, "bench-pieces")?;
+    let mut tick_out = Outbox::<WorldTick>::create(&node, &names, &ctx)?;
+    let ticks_in: Vec<Inbox<WorldTick>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
+    let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|_| Outbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
+    let shares_in: Vec<Inbox<SharedMeasurement>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
+    let mut shares: Vec<Box<SharedMeasurement>> = Vec::with_capacity(n);
+    for (i, r) in tick.readings[..n].iter().enumerate() {
+        let mut m = Box::new(SharedMeasurement::zeroed());
+        m.robot = i as u32;
+        m.set_rows(r.sensors_with_data, r.values())?;
+        shares.push(m);
+    }
+
+    let mut tick_us = Vec::with_capacity(iterations);
+    let mut share_us = Vec::with_capacity(iterations);
+    let mut received = 0usize;
+    for it in 0..iterations {
+        let t = Instant::now();
+        tick_out.send(tick)?;
+        for inbox in &ticks_in {
+            // Each agent keeps its own copy of the tick (robot_agent: `Box::new(*t)`).
+            received += inbox.drain(&ctx, |w| {
+                std::hint::black_box(Box::new(*w));
+            });
+        }
+        tick_us.push(micros(t.elapsed()));
+
+        let t = Instant::now();
+        for (out, m) in shares_out.iter_mut().zip(shares.iter_mut()) {
+            m.tick = it as u64;
+            out.send(m)?;
+        }
+        for inbox in &shares_in {
+            received += inbox.drain(&ctx, |m| {
+                std::hint::black_box(m.values().len());
+            });
+        }
+        share_us.push(micros(t.elapsed()));
+    }
+    // Every subscriber got every tick and every other publisher's measurement (n² incl. its own).
+    let expected = iterations * (n + n * n);
+    if received != expected {
+        return Err(BenchError::Missing(format!("fan-out delivered {received} of {expected} messages")));
+    }
+    Ok((tick_us, share_us))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output.
+
+pub fn loop_csv(rows: &[LoopRow]) -> String {
+    let mut s = String::from("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick\n");
+    for r in rows {
+        s.push_str(&format!("{},{},{:.1},{:.1},{:.1},{:.1}\n", r.robots, r.mode, r.ticks_per_s, r.p50_us, r.p99_us, r.cpu_us_per_agent_tick));
+    }
+    s
+}
+
+fn pieces_csv(pieces: &[PieceRow]) -> String {
+    let mut s = String::from("robots,piece,scope,p50_us,p90_us,mean_us\n");
+    for p in pieces {
+        s.push_str(&format!("{},\"{}\",{},{:.2},{:.2},{:.2}\n", p.robots, p.piece, p.scope, p.p50_us, p.p90_us, p.mean_us));
+    }
+    s
+}
+
+fn memory_csv(rows: &[LoopRow]) -> String {
+    let mut s = String::from("robots,mode,world_rss_kib,agent_rss_kib_max,base_rss_kib,shm_bytes,shm_allocated_bytes\n");
+    for r in rows {
+        let m = &r.memory;
+        s.push_str(&format!("{},{},{},{},{},{},{}\n", r.robots, r.mode, m.world_rss_kib, m.agent_rss_kib, m.base_rss_kib, m.shm_bytes, m.shm_allocated_bytes));
+    }
+    s
+}
+
+/// Agents' CPU per tick the pieces predict on `cores` CPUs, as ticks per second: the tick's
+/// serial parts (world, fan-outs) plus N agents' work spread over the cores.
+fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<f64> {
+    let get = |name: &str| pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us);
+    let serial = get("world sense")? + get("WorldTick fan-out")? + get("measurement fan-out")?;
+    let agents = get("agent finish_tick")? * n as f64;
+    Some(1e6 / (serial + agents / cores.min(n).max(1) as f64))
+}
+
+fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
+    let mut out = String::from("Process set (world + N agents + base station):\n");
+    let target = |r: &LoopRow| match (r.mode, r.robots) {
+        ("lockstep", 9) => format!("≥ 1000/s: {}", if r.ticks_per_s >= 1000.0 { "met" } else { "NOT met" }),
+        ("lockstep", 64) => format!("≥ 100/s: {}", if r.ticks_per_s >= 100.0 { "met" } else { "NOT met" }),
+        _ => String::new(),
+    };
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.robots.to_string(),
+                r.mode.into(),
+                r.ticks.to_string(),
+                format!("{:.1}", r.ticks_per_s),
+                format!("{:.0}", r.p50_us),
+                format!("{:.0}", r.p90_us),
+                format!("{:.0}", r.p99_us),
+                format!("{:.0}", r.max_us),
+                format!("{:.1}{}", r.cpu_us_per_agent_tick, if r.cpu_excludes_startup { "" } else { " (incl. start-up)" }),
+                format!("{:.2} %", 100.0 * r.agent_cpu_share),
+                r.deadline_misses.to_string(),
+                target(r),
+            ]
+        })
+        .collect();
+    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "target"], &body));
+
+    out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 5 ms):\n");
+    let kib = |k: u64| human_bytes(k as f64 * 1024.0);
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let m = &r.memory;
+            let agent_ok = if m.agent_rss_kib < 30 * 1024 { "met" } else { "NOT met" };
+            let shm_target = if r.robots == 64 { format!(", shm < 64 MiB: {}", if m.shm_bytes < 64 << 20 { "met" } else { "NOT met" }) } else { String::new() };
+            vec![
+                r.robots.to_string(),
+                r.mode.into(),
+                kib(m.world_rss_kib),
+                kib(m.agent_rss_kib),
+                kib(m.base_rss_kib),
+                human_bytes(m.shm_bytes as f64),
+                human_bytes(m.shm_allocated_bytes as f64),
+                format!("agent < 30 MiB: {agent_ok}{shm_target}"),
+            ]
+        })
+        .collect();
+    out.push_str(&text_table(&["N", "mode", "world RSS", "agent RSS (max)", "base RSS", "shm size", "shm touched", "target"], &body));
+
+    out.push_str("\nPieces of one tick, timed in this process (µs; the last line counts rows):\n");
+    let body: Vec<Vec<String>> = pieces.iter().map(|p| vec![p.robots.to_string(), p.piece.into(), p.scope.into(), format!("{:.1}", p.p50_us), format!("{:.1}", p.p90_us), format!("{:.1}", p.mean_us)]).collect();
+    out.push_str(&text_table(&["N", "piece", "scope", "p50", "p90", "mean"], &body));
+
+    out.push_str("\nWhere a lockstep tick goes (means; agents' work spread over the cores):\n");
+    let cores = sys::core_count();
+    let mut ns: Vec<usize> = pieces.iter().map(|p| p.robots).collect();
+    ns.dedup();
+    for n in ns {
+        let get = |name: &str| pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us).unwrap_or(f64::NAN);
+        let (kf, qp, whole) = (get("Kalman"), get("FCBF"), get("agent finish_tick"));
+        let team_cpu = get("world sense") + get("WorldTick fan-out") + get("measurement fan-out") + whole * n as f64;
+        let measured = rows.iter().find(|r| r.robots == n && r.mode == "lockstep");
+        let predicted = predicted_ticks_per_s(pieces, n, cores).unwrap_or(f64::NAN);
+        let mut parts = [("KF", kf * n as f64), ("QP", qp * n as f64), ("Gramians/OHO/rest of finish_tick", (whole - kf - qp).max(0.0) * n as f64), ("world", get("world sense")), ("WorldTick fan-out", get("WorldTick fan-out")), ("measurement fan-out", get("measurement fan-out"))];
+        parts.sort_by(|a, b| b.1.total_cmp(&a.1));
+        out.push_str(&format!(
+            "  N = {n}: computation {:.0} µs CPU per tick ({}), so at most {:.0} ticks/s on {cores} cores; measured {}; the rest of a tick is waiting: 4 wake-up hops (tick → agents → neighbours → world/base → world) and scheduling {} processes on {cores} cores\n",
+            team_cpu,
+            parts.iter().map(|(k, v)| format!("{k} {:.0}%", 100.0 * v / team_cpu)).collect::<Vec<_>>().join(", "),
+            predicted,
+            measured.map(|r| format!("{:.0} ticks/s", r.ticks_per_s)).unwrap_or_else(|| "-".into()),
+            n + 2
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use team_model::graph::distance;
+
+    #[test]
+    fn generated_teams_fit_the_arena_with_the_minimum_spacing_and_are_valid() {
+        for n in [9, 16, 32, 64] {
+            let s = generated_scenario(n, 10).unwrap();
+            assert_eq!(s.robot_count(), n);
+            let [x0, x1, y0, y1] = s.file.team.arena;
+            let poses = s.initial_poses();
+            for p in &poses {
+                assert!(p[0] > x0 && p[0] < x1 && p[1] > y0 && p[1] < y1, "{p:?}");
+            }
+            for i in 0..n {
+                for j in i + 1..n {
+                    let d = distance([poses[i][0], poses[i][1]], [poses[j][0], poses[j][1]]);
+                    assert!(d >= MIN_SPACING - 1e-12, "robots {i} and {j} are {d} m apart");
+                    // No pair sits on the Δ-disk boundary, where rounding would decide the edge.
+                    assert!((d - s.file.team.communication_range).abs() > 1e-3, "pair at {d}");
+                }
+            }
+            assert!(s.file.failures.is_empty());
+            assert_eq!(s.file.team.ticks, 10);
+        }
+    }
+
+    #[test]
+    fn too_many_robots_for_the_arena_is_an_error() {
+        let err = grid_positions(128, [-1.6, 1.6, -1.0, 1.0]).unwrap_err().to_string();
+        assert!(err.contains("do not fit"), "{err}");
+    }
+
+    #[test]
+    fn pieces_are_timed_and_finite_for_a_small_team() {
+        let s = generated_scenario(9, 10).unwrap();
+        let pieces = time_pieces(&s, 3).unwrap();
+        assert_eq!(pieces.len(), 7);
+        assert!(pieces.iter().all(|p| p.p50_us.is_finite() && p.p50_us >= 0.0 && p.mean_us.is_finite()));
+        // The row count is independent of timing: own + neighbours' sensors, 5 rows each (5 drones).
+        let rows = pieces.iter().find(|p| p.piece.starts_with("measurement rows")).unwrap();
+        let expected: Vec<f64> = (0..9)
+            .map(|i| {
+                let sensors: u32 = std::iter::once(i).chain(s.initial_graph.neighbours(i)).map(|j| s.initial_resources[j].count_ones()).sum();
+                5.0 * sensors as f64
+            })
+            .collect();
+        assert!((rows.mean_us - expected.iter().sum::<f64>() / 9.0).abs() < 1e-9);
+        assert!(predicted_ticks_per_s(&pieces, 9, 2).is_some_and(|t| t.is_finite() && t > 0.0));
+    }
+
+    #[test]
+    fn loop_csv_has_the_documented_header() {
+        let row = LoopRow {
+            robots: 9,
+            mode: "lockstep",
+            ticks: 10,
+            ticks_per_s: 123.45,
+            p50_us: 1.0,
+            p90_us: 2.0,
+            p99_us: 3.0,
+            max_us: 4.0,
+            cpu_us_per_agent_tick: 5.0,
+            agent_cpu_share: 0.1,
+            cpu_excludes_startup: true,
+            deadline_misses: 0,
+            memory: Memory::default(),
+        };
+        assert_eq!(loop_csv(&[row]), "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick\n9,lockstep,123.5,1.0,3.0,5.0\n");
+    }
+}

@@ -1,0 +1,193 @@
+//! Linux facts the benchmarks report or use: CPU placement and scheduling policy, the machine,
+//! a monotonic clock shared by processes, per-process CPU time from /proc, and the shared memory
+//! a run's files occupy.
+
+use std::path::Path;
+
+/// CLOCK_MONOTONIC in nanoseconds: one clock for every process of the machine, so a timestamp
+/// taken in one process can be compared with one taken in another.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes only the timespec we pass; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The CPUs the calling thread may run on (sched_getaffinity).
+pub fn affinity() -> std::io::Result<Vec<usize>> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity writes at most size_of::<cpu_set_t>() bytes.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok((0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect())
+}
+
+/// Restricts the calling thread (and children it starts afterwards) to `cpus` (sched_setaffinity).
+pub fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
+    // SAFETY: as above; CPU_SET only touches bits below CPU_SETSIZE, which we check.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        if c >= libc::CPU_SETSIZE as usize {
+            return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("CPU {c} is out of range")));
+        }
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Compact CPU list, e.g. `0-1` or `0,2,5`.
+pub fn cpu_list(cpus: &[usize]) -> String {
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < cpus.len() {
+        let start = cpus[i];
+        let mut end = start;
+        while i + 1 < cpus.len() && cpus[i + 1] == end + 1 {
+            i += 1;
+            end = cpus[i];
+        }
+        parts.push(if start == end { start.to_string() } else { format!("{start}-{end}") });
+        i += 1;
+    }
+    parts.join(",")
+}
+
+/// The calling thread's scheduling policy and priority, e.g. `SCHED_OTHER nice 0` or `SCHED_FIFO 50`.
+pub fn scheduling_policy() -> String {
+    // SAFETY: plain syscalls on the calling thread; sched_param is written by the kernel.
+    let policy = unsafe { libc::sched_getscheduler(0) };
+    let mut param = libc::sched_param { sched_priority: 0 };
+    unsafe { libc::sched_getparam(0, &mut param) };
+    let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+    match policy {
+        libc::SCHED_FIFO => format!("SCHED_FIFO priority {}", param.sched_priority),
+        libc::SCHED_RR => format!("SCHED_RR priority {}", param.sched_priority),
+        libc::SCHED_BATCH => format!("SCHED_BATCH nice {nice}"),
+        libc::SCHED_IDLE => "SCHED_IDLE".into(),
+        libc::SCHED_OTHER => format!("SCHED_OTHER nice {nice}"),
+        other => format!("policy {other}"),
+    }
+}
+
+/// The CPU model name from /proc/cpuinfo.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Online CPUs.
+pub fn core_count() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// `load average 1.2 0.9 0.8` from /proc/loadavg (other tenants' load explains tails).
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|t| format!("load average {}", t.split_whitespace().take(3).collect::<Vec<_>>().join(" ")))
+        .unwrap_or_else(|| "load unknown".into())
+}
+
+pub fn kernel_release() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|s| s.trim().to_string()).unwrap_or_else(|_| "unknown".into())
+}
+
+/// CPU time of every thread of process `pid` in nanoseconds (sum of the first field of
+/// /proc/PID/task/*/schedstat), or `None` when the process is gone.
+pub fn process_cpu_ns(pid: u32) -> Option<u64> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
+    let mut total = 0u64;
+    let mut any = false;
+    for t in tasks.flatten() {
+        if let Some(ns) = std::fs::read_to_string(t.path().join("schedstat")).ok().and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<u64>().ok())) {
+            total += ns;
+            any = true;
+        }
+    }
+    any.then_some(total)
+}
+
+/// Processes whose executable file name is `exe_name` and whose command line contains the
+/// argument pair `flag value` (e.g. `--prefix <run prefix>`).
+pub fn find_processes(exe_name: &str, flag: &str, value: &str) -> Vec<u32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    let mut pids = Vec::new();
+    for e in entries.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let args: Vec<&[u8]> = raw.split(|&b| b == 0).collect();
+        let exe_matches = args.first().is_some_and(|a| Path::new(std::str::from_utf8(a).unwrap_or("")).file_name().is_some_and(|n| n == exe_name));
+        let has_pair = args.windows(2).any(|w| w[0] == flag.as_bytes() && w[1] == value.as_bytes());
+        if exe_matches && has_pair {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// Shared memory of the files in `dir` whose names start with `file_prefix`: (sum of file sizes,
+/// sum of allocated bytes). iceoryx2 sizes its segments for the worst case; allocated bytes are
+/// the pages actually touched.
+pub fn shared_memory_of(dir: &Path, file_prefix: &str) -> (u64, u64) {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(entries) = std::fs::read_dir(dir) else { return (0, 0) };
+    let mut size = 0;
+    let mut allocated = 0;
+    for e in entries.flatten() {
+        if !e.file_name().to_string_lossy().starts_with(file_prefix) {
+            continue;
+        }
+        if let Ok(m) = e.metadata() {
+            if m.is_file() {
+                size += m.len();
+                allocated += m.blocks() * 512;
+            }
+        }
+    }
+    (size, allocated)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_lists_are_compact() {
+        assert_eq!(cpu_list(&[0, 1]), "0-1");
+        assert_eq!(cpu_list(&[0, 2, 3, 4, 7]), "0,2-4,7");
+        assert_eq!(cpu_list(&[]), "");
+    }
+
+    #[test]
+    fn own_process_is_found_and_has_cpu_time() {
+        let me = std::process::id();
+        let before = process_cpu_ns(me).expect("schedstat of this process");
+        let mut x = 0u64;
+        for i in 0..2_000_000u64 {
+            x = x.wrapping_mul(31).wrapping_add(i);
+        }
+        std::hint::black_box(x);
+        assert!(process_cpu_ns(me).unwrap() > before);
+        assert!(!affinity().unwrap().is_empty());
+        assert!(scheduling_policy().starts_with("SCHED_"));
+        let a = now_ns();
+        assert!(now_ns() >= a);
+    }
+
+    #[test]
+    fn shared_memory_sums_only_matching_files() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("rsm.x.a"), vec![1u8; 5000]).unwrap();
+        std::fs::write(dir.path().join("rsm.x.b"), vec![1u8; 3000]).unwrap();
+        std::fs::write(dir.path().join("rsm.y.a"), vec![1u8; 100]).unwrap();
+        let (size, allocated) = shared_memory_of(dir.path(), "rsm.x.");
+        assert_eq!(size, 8000);
+        assert!(allocated >= 8000);
+    }
+}

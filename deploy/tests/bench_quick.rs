@@ -1,0 +1,125 @@
+//! The `--quick` benchmarks, as CI runs them: nothing about speed is asserted, only that every
+//! figure is produced and finite, the files have their documented headers, and nothing is left
+//! behind in shared memory. Needs process_sim, robot_agent and base_station built in the same
+//! profile as this test (`cargo build --workspace --bins`).
+
+use deploy::bench::{control_loop, ipc, IpcBenchArgs, LoopBenchArgs};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The benchmarks pin threads and load both cores: never run two at once.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn bin_dir_of(exe: &str) -> PathBuf {
+    Path::new(exe).parent().expect("binary directory").to_path_buf()
+}
+
+/// Files under /dev/shm and /tmp/iceoryx2 of this process's benchmark prefixes
+/// (`b<tag>r<pid>x…`, see `PrefixGuard`).
+fn leftover_files() -> Vec<PathBuf> {
+    let pid = std::process::id();
+    let ours: Vec<String> = ["ipc", "loop", "pieces"].iter().map(|t| format!("rsm.b{t}r{pid}x")).collect();
+    let mut found = Vec::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if ours.iter().any(|o| e.file_name().to_string_lossy().starts_with(o.as_str())) {
+                found.push(p);
+            }
+        }
+    }
+    found
+}
+
+fn png_ok(path: &Path) -> bool {
+    std::fs::read(path).ok().and_then(|b| deploy::plotting::png_size(&b)).is_some_and(|(w, h)| w > 0 && h > 0)
+}
+
+#[test]
+fn quick_ipc_benchmark_produces_every_figure() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))) };
+    let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
+
+    // Every payload × {iceoryx2, uds} × {poll, block}, each with every percentile finite and ordered.
+    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 4);
+    for r in &report.rows {
+        for p in [&r.round_trip, &r.one_way] {
+            assert_eq!(p.count, ipc::QUICK_ITERATIONS, "{r:?}");
+            assert!(p.is_finite() && p.p50 > 0.0, "{r:?}");
+            assert!(p.p50 <= p.p90 && p.p90 <= p.p99 && p.p99 <= p.p999 && p.p999 <= p.max, "{r:?}");
+        }
+        // The peer's receive stamp lies inside the round trip.
+        assert!(r.one_way.p50 <= r.round_trip.max, "{r:?}");
+    }
+    let csv = std::fs::read_to_string(out.path().join("ipc.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns"));
+    assert_eq!(lines.clone().count(), report.rows.len());
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), 8, "{line}");
+        assert!(["iceoryx2", "uds"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+    }
+    assert!(out.path().join("ipc_one_way.csv").exists());
+    assert!(png_ok(&out.path().join("ipc.png")));
+    // The table names the machine, the placement and a ratio for every payload.
+    assert!(report.table.contains("machine:") && report.table.contains("placement:") && report.table.contains("SCHED_"), "{}", report.table);
+    for k in ipc::PayloadKind::ALL {
+        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
+        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Block, k).is_some_and(f64::is_finite));
+    }
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn quick_loop_benchmark_produces_every_figure() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let args = LoopBenchArgs {
+        quick: true,
+        out: Some(out.path().to_path_buf()),
+        robots: Vec::new(),
+        ticks: None,
+        realtime_ticks: None,
+        piece_iterations: None,
+        bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
+    };
+    let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
+
+    let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
+    assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime")]);
+    for r in &report.rows {
+        let expected_ticks = if r.mode == "lockstep" { control_loop::QUICK_TICKS } else { control_loop::QUICK_REALTIME_TICKS };
+        assert_eq!(r.ticks, expected_ticks, "{r:?}");
+        for v in [r.ticks_per_s, r.p50_us, r.p90_us, r.p99_us, r.max_us, r.cpu_us_per_agent_tick, r.agent_cpu_share] {
+            assert!(v.is_finite() && v > 0.0, "{r:?}");
+        }
+        assert!(r.p50_us <= r.p90_us && r.p90_us <= r.p99_us && r.p99_us <= r.max_us, "{r:?}");
+        assert!(r.cpu_excludes_startup, "the agents' CPU at readiness was not sampled: {r:?}");
+        let m = &r.memory;
+        assert!(m.world_rss_kib > 0 && m.agent_rss_kib > 0 && m.base_rss_kib > 0 && m.shm_bytes > 0, "{r:?}");
+        assert!(m.shm_allocated_bytes > 0, "{r:?}");
+    }
+    // Seven figures per team size: world, two fan-outs, KF, QP, finish_tick, row count.
+    assert_eq!(report.pieces.len(), 7);
+    assert!(report.pieces.iter().all(|p| p.robots == 9 && p.p50_us.is_finite() && p.p90_us.is_finite() && p.mean_us.is_finite()));
+    let csv = std::fs::read_to_string(out.path().join("loop.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick"));
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), 6, "{line}");
+        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+    }
+    assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
+    assert!(png_ok(&out.path().join("loop.png")));
+    assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
