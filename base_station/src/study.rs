@@ -110,6 +110,8 @@ pub enum StudyError {
     ZeroCount(&'static str),
     #[error("no policy to study")]
     NoPolicies,
+    #[error("policy {0} is listed twice")]
+    DuplicatePolicy(&'static str),
     #[error("the team has no robots")]
     NoRobots,
     #[error("the start resources have {resources} rows, the graph has {robots} robots")]
@@ -272,7 +274,13 @@ pub fn evaluate_sequence(model: &TeamModel, start: &Start, faults: &[Fault], pol
 }
 
 fn check_policies(policies: &[StudyPolicy]) -> Result<(), StudyError> {
-    if policies.is_empty() { Err(StudyError::NoPolicies) } else { Ok(()) }
+    if policies.is_empty() {
+        return Err(StudyError::NoPolicies);
+    }
+    match policies.iter().enumerate().find(|(i, p)| policies[..*i].contains(p)) {
+        Some((_, p)) => Err(StudyError::DuplicatePolicy(p.name())),
+        None => Ok(()),
+    }
 }
 
 /// Where a study is; passed to the progress callback after each sequence.

@@ -225,6 +225,9 @@ fn bad_study_requests_are_reported() {
     assert_eq!(err.to_string(), "the number of sequences must be at least 1");
     let no_policies = ToleranceConfig { sequences: 1, seed: 0, policies: vec![] };
     assert_eq!(tolerance_study(&s.team, &s.initial_resources, &s.initial_graph, &no_policies, &mut |_| {}).unwrap_err(), StudyError::NoPolicies);
+    let twice_exact = ToleranceConfig { sequences: 1, seed: 0, policies: vec![StudyPolicy::Exact, StudyPolicy::Greedy, StudyPolicy::Exact] };
+    let err = tolerance_study(&s.team, &s.initial_resources, &s.initial_graph, &twice_exact, &mut |_| {}).unwrap_err();
+    assert_eq!(err.to_string(), "policy exact is listed twice");
     let bad_density = DensityConfig { densities: vec![1.2, 7.0], per_density: 1, seed: 0, policies: StudyPolicy::ALL.to_vec() };
     assert!(matches!(density_study(&s.team, &s.initial_graph, &bad_density, &mut |_| {}), Err(StudyError::DensityOutOfRange { .. })));
     let unobservable = vec![set(&[2]), set(&[3]), set(&[4])];

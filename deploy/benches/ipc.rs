@@ -14,6 +14,7 @@ fn main() -> ExitCode {
         out: Some(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bench-ipc")),
         iterations: None,
         no_pin: false,
+        same_cpu: false,
         bin_dir: peer.parent().map(Path::to_path_buf),
     };
     match ipc::run(&args) {

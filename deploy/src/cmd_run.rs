@@ -68,31 +68,7 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> RunError {
     move |source| RunError::Io { what, source }
 }
 
-/// Removes the shared-memory and iceoryx2 files left under the run's prefix (a crashed process's
-/// leftovers and the per-prefix management segment).
-pub fn remove_run_files(prefix: &str) -> usize {
-    let Ok(file_prefix) = ipc_types::iceoryx2_file_prefix(prefix) else { return 0 };
-    let mut removed = 0;
-    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
-        removed += remove_matching(dir, &file_prefix);
-    }
-    removed
-}
-
-fn remove_matching(dir: &Path, file_prefix: &str) -> usize {
-    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
-    let mut removed = 0;
-    for e in entries.flatten() {
-        let path = e.path();
-        let name = e.file_name().to_string_lossy().to_string();
-        if path.is_dir() {
-            removed += remove_matching(&path, file_prefix);
-        } else if name.starts_with(file_prefix) && std::fs::remove_file(&path).is_ok() {
-            removed += 1;
-        }
-    }
-    removed
-}
+pub use crate::procs::remove_run_files;
 
 /// Runs the experiment; returns the summary and the supervisor's report.
 pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
@@ -155,7 +131,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
     let report = handle.shutdown()?;
     progress.update();
     progress.finish();
-    remove_run_files(&prefix);
+    crate::procs::remove_run_files(&prefix);
     if signal_received() {
         return Err(RunError::Interrupted);
     }

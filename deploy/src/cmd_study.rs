@@ -121,9 +121,9 @@ fn write_file(path: &Path, text: &str) -> Result<(), StudyError> {
 fn run_tolerance(args: &ToleranceArgs) -> Result<String, StudyError> {
     let c = &args.common;
     let scenario = crate::scenarios::load_scenario(c.scenario.as_deref())?;
+    create_out_dir(&c.out)?;
     let config = ToleranceConfig { sequences: args.sequences, seed: c.seed, policies: c.policies.clone() };
     let records = tolerance_study(&scenario.team, &scenario.initial_resources, &scenario.initial_graph, &config, &mut progress_printer(c.quiet))?;
-    create_out_dir(&c.out)?;
     let csv_path = c.out.join("tolerance.csv");
     write_file(&csv_path, &tolerance_csv(&records))?;
     let png_path = c.out.join("tolerance.png");
@@ -144,10 +144,10 @@ fn run_tolerance(args: &ToleranceArgs) -> Result<String, StudyError> {
 fn run_density(args: &DensityArgs) -> Result<String, StudyError> {
     let c = &args.common;
     let scenario = crate::scenarios::load_scenario(c.scenario.as_deref())?;
+    create_out_dir(&c.out)?;
     let densities = args.densities.clone().unwrap_or_else(paper_densities);
     let config = DensityConfig { densities, per_density: args.per_density, seed: c.seed, policies: c.policies.clone() };
     let records = density_study(&scenario.team, &scenario.initial_graph, &config, &mut progress_printer(c.quiet))?;
-    create_out_dir(&c.out)?;
     let csv_path = c.out.join("density.csv");
     write_file(&csv_path, &density_csv(&records))?;
     let png_path = c.out.join("density.png");
@@ -359,10 +359,10 @@ where
     Ok(())
 }
 
-fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>) -> Result<(), String> {
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>, position: SeriesLabelPosition) -> Result<(), String> {
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .label_font((FONT, 18))
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
@@ -372,9 +372,16 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(chart: &mut Char
         .map_err(|e| e.to_string())
 }
 
-/// Headroom above the data for the legend (which sits in the upper right of the plot).
-fn y_top(max_value: f64) -> f64 {
+/// The top of the tolerance figure's y axis: headroom above the data for the legend, which sits
+/// in the upper right (the counts of a fault sequence do not trend along x).
+fn tolerance_y_top(max_value: f64) -> f64 {
     (max_value * 1.5).ceil().max(max_value + 5.0)
+}
+
+/// The top of the density figure's y axis: the counts grow with the density, so the legend sits
+/// in the upper left above the low-density points and little headroom is needed.
+fn density_y_top(max_value: f64) -> f64 {
+    (max_value * 1.1).ceil().max(max_value + 2.0)
 }
 
 /// Fig. 8: x = fault sequence, y = faults tolerated; one line with markers per policy, black dots
@@ -388,7 +395,7 @@ pub fn draw_tolerance<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, records
         .margin(16)
         .x_label_area_size(56)
         .y_label_area_size(70)
-        .build_cartesian_2d(0..sequences + 1, 0..y_top(max_bound) as i32)
+        .build_cartesian_2d(0..sequences + 1, 0..tolerance_y_top(max_bound) as i32)
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
@@ -406,7 +413,7 @@ pub fn draw_tolerance<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, records
         draw_policy_series(&mut chart, points, policy)?;
     }
     draw_bound_dots(&mut chart, records.iter().map(|r| (r.sequence as i32, r.outcome.collective_bound as i32)).collect())?;
-    draw_legend(&mut chart)
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 /// Fig. 9: x = mean resources per robot, y = mean faults tolerated per policy, black dots for the
@@ -423,7 +430,7 @@ pub fn draw_density<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, records: 
         .margin(16)
         .x_label_area_size(56)
         .y_label_area_size(70)
-        .build_cartesian_2d(lo - pad..hi + pad, 0.0..y_top(max_bound))
+        .build_cartesian_2d(lo - pad..hi + pad, 0.0..density_y_top(max_bound))
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
@@ -441,5 +448,5 @@ pub fn draw_density<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, records: 
         draw_policy_series(&mut chart, series, policy)?;
     }
     draw_bound_dots(&mut chart, points.iter().map(|p| (p.density, p.bound.mean)).collect())?;
-    draw_legend(&mut chart)
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
 }

@@ -11,3 +11,4 @@ pub mod cmd_plan;
 pub mod plotting;
 pub mod cmd_study;
 pub mod bench;
+pub mod procs;

@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{cmd_model, cmd_plan, cmd_run};
+use deploy::{bench, cmd_model, cmd_plan, cmd_run, cmd_study};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -19,6 +19,12 @@ enum Command {
     Plan(cmd_plan::PlanArgs),
     /// Run the experiment: world, one agent per robot and the base station as separate processes.
     Run(cmd_run::RunArgs),
+    /// Fault-tolerance studies of the paper's Figs. 8 and 9: CSV and PNG per study.
+    #[command(subcommand)]
+    Study(cmd_study::StudyCommand),
+    /// Benchmarks of this machine: IPC latency (iceoryx2 vs Unix socket) and the full control loop.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 fn main() -> ExitCode {
@@ -27,6 +33,8 @@ fn main() -> ExitCode {
         Command::Model(args) => cmd_model::run(args).map_err(Into::into),
         Command::Plan(args) => cmd_plan::run(args).map_err(Into::into),
         Command::Run(args) => cmd_run::run(args).map(|(summary, dir)| cmd_run::final_line(&summary, &dir) + "\n").map_err(Into::into),
+        Command::Study(cmd) => cmd_study::run(cmd).map_err(Into::into),
+        Command::Bench(cmd) => bench::run(cmd).map_err(Into::into),
     };
     match result {
         Ok(text) => {

@@ -236,13 +236,21 @@ pub fn timeseries_csv(s: &Scenario, r: &RunRecords) -> String {
     out
 }
 
-/// Writes `summary.json` and `timeseries.csv` into `run_dir`; returns the summary.
+/// Writes `summary.json` and `timeseries.csv` into `run_dir` from the run's own records; returns
+/// the summary.
 pub fn write_outputs(run_dir: &Path, s: &Scenario) -> Result<Summary, String> {
     let records = read_records(run_dir, s).map_err(|e| e.to_string())?;
-    let summary = summarize(s, &records);
+    write_outputs_from(run_dir, s, &records)
+}
+
+/// Writes `summary.json` and `timeseries.csv` into `out_dir` from `records` (a run's files, or
+/// a recording); returns the summary.
+pub fn write_outputs_from(out_dir: &Path, s: &Scenario, records: &RunRecords) -> Result<Summary, String> {
+    let run_dir = out_dir;
+    let summary = summarize(s, records);
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(run_dir.join("summary.json"), json + "\n").map_err(|e| format!("cannot write summary.json: {e}"))?;
-    std::fs::write(run_dir.join("timeseries.csv"), timeseries_csv(s, &records)).map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
+    std::fs::write(run_dir.join("timeseries.csv"), timeseries_csv(s, records)).map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
     Ok(summary)
 }
 

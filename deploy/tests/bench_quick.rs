@@ -43,8 +43,9 @@ fn png_ok(path: &Path) -> bool {
 fn quick_ipc_benchmark_produces_every_figure() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().unwrap();
-    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))) };
+    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, same_cpu: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))) };
     let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
+    println!("{}", report.table);
 
     // Every payload × {iceoryx2, uds} × {poll, block}, each with every percentile finite and ordered.
     assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 4);
@@ -92,6 +93,7 @@ fn quick_loop_benchmark_produces_every_figure() {
         bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
+    println!("{}", report.table);
 
     let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
     assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime")]);

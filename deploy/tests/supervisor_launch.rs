@@ -23,6 +23,7 @@ fn paper_vars() -> BTreeMap<String, String> {
         ("run_dir", "/tmp/run"),
         ("prefix", "px"),
         ("mode", "live"),
+        ("robot_lost_grace_s", "3"),
     ])
 }
 
@@ -75,7 +76,9 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
     assert_eq!(specs[0].command, "process_sim");
     assert_eq!(specs[0].args, common);
     assert_eq!(specs[4].command, "base_station");
-    assert_eq!(specs[4].args, common);
+    let mut base_args: Vec<&str> = common.to_vec();
+    base_args.extend(["--robot-lost-grace-s", "3"]);
+    assert_eq!(specs[4].args, base_args);
     for (spec, robot) in specs[1..4].iter().zip(1u32..) {
         assert_eq!(spec.command, "robot_agent");
         assert_eq!(spec.robot, Some(robot));
@@ -94,6 +97,13 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
         );
     }
     assert!(specs[1..4].iter().all(|s| !s.critical));
+    // The world is not watched for heartbeats; agents and the base station are.
+    assert_eq!(specs[0].liveness_timeout, None);
+    assert!(
+        specs[1..]
+            .iter()
+            .all(|s| s.liveness_timeout == Some(Duration::from_secs(10)))
+    );
     assert!(specs[4].critical);
     assert!(
         specs

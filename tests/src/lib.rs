@@ -29,27 +29,7 @@ pub fn unique_prefix(tag: &str) -> String {
     format!("t{tag}{}x{}x{}", std::process::id(), COUNTER.fetch_add(1, Ordering::SeqCst), nanos)
 }
 
-/// Files of a run prefix left in shared memory or the iceoryx2 directory.
-pub fn run_files(prefix: &str) -> Vec<PathBuf> {
-    let file_prefix = format!("rsm.{prefix}.");
-    let mut found = Vec::new();
-    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
-        collect(dir, &file_prefix, &mut found);
-    }
-    found
-}
-
-fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    for e in entries.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            collect(&p, prefix, out);
-        } else if e.file_name().to_string_lossy().starts_with(prefix) {
-            out.push(p);
-        }
-    }
-}
+pub use deploy::procs::{pid_alive, run_files};
 
 /// A `resmon` child in its own process group; dropping it kills the group and removes the
 /// run's shared-memory files, so a failing test leaves nothing behind.
@@ -114,16 +94,7 @@ impl Drop for ResmonRun {
 
 /// Pids of the processes whose command line contains `needle` (e.g. a run's prefix).
 pub fn pids_with_arg(needle: &str) -> Vec<i32> {
-    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
-    entries
-        .flatten()
-        .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|c| c.split(|b| *b == 0).any(|arg| arg == needle.as_bytes()))
-                .unwrap_or(false)
-        })
-        .collect()
+    deploy::procs::pids_with_args(&[needle])
 }
 
 /// Sends `signal` to a process.
@@ -146,11 +117,4 @@ pub fn wait_for_ticks(out: &Path, ticks: usize, timeout: Duration) -> bool {
         std::thread::sleep(Duration::from_millis(50));
     }
     false
-}
-
-/// Whether a process is alive (a zombie counts as dead).
-pub fn pid_alive(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks for existence.
-    let alive = unsafe { libc::kill(pid, 0) == 0 };
-    alive && !std::fs::read_to_string(format!("/proc/{pid}/stat")).map(|s| s.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z'))).unwrap_or(true)
 }

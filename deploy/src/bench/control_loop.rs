@@ -364,6 +364,11 @@ fn micros(d: Duration) -> f64 {
     d.as_secs_f64() * 1e6
 }
 
+/// Untimed repetitions before the timed ones: first sends connect ports, first solves allocate.
+fn warmup_of(iterations: usize) -> usize {
+    iterations / 10 + 2
+}
+
 fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> Result<PieceRow, BenchError> {
     let p = Percentiles::of(samples_us).ok_or_else(|| BenchError::Missing(format!("no finite timings of {piece}")))?;
     Ok(PieceRow { robots, piece, scope, p50_us: p.p50, p90_us: p.p90, mean_us: p.mean })
@@ -378,7 +383,7 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
     // The world: sense, fill the 68 KiB WorldTick, step.
     let mut world = process_sim::world::World::from_scenario(s).map_err(|e| BenchError::Missing(format!("world: {e}")))?;
     let mut tick = zeroed_world_tick();
-    let samples: Vec<f64> = (0..iterations)
+    let samples: Vec<f64> = (0..warmup_of(iterations) + iterations)
         .map(|_| {
             let t = Instant::now();
             let readings = world.sense();
@@ -386,8 +391,8 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
             world.step();
             filled.map(|_| micros(t.elapsed()))
         })
-        .collect::<Result<_, _>>()?;
-    out.push(piece(n, "world sense + step", "per tick", &samples)?);
+        .collect::<Result<Vec<f64>, _>>()?;
+    out.push(piece(n, "world sense + step", "per tick", &samples[warmup_of(iterations)..])?);
 
     let (tick_fanout, share_fanout) = time_fanouts(s, &tick, iterations)?;
     out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
@@ -419,22 +424,28 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
         let own_sensors = s.initial_resources[me];
         let own_values = vec![0.0; core.rows_for(own_sensors)];
         let fused: Vec<Rows> = core.fused_neighbours(&poses).into_iter().map(|j| Rows { robot: j, sensors: s.initial_resources[j], values: vec![0.0; core.rows_for(s.initial_resources[j])] }).collect();
-        for it in 0..iterations {
+        for it in 0..warmup_of(iterations) + iterations {
+            let timed = it >= warmup_of(iterations);
             let t = Instant::now();
             kf.predict(&u)?;
             kf.update(&h, &z, meas_std)?;
-            kf_samples.push(micros(t.elapsed()));
+            let kf_us = micros(t.elapsed());
 
             let t = Instant::now();
             let outcome = controller.compute(me, &poses, &neighbours)?;
-            qp_samples.push(micros(t.elapsed()));
+            let qp_us = micros(t.elapsed());
             std::hint::black_box(outcome);
 
             let t = Instant::now();
             let own = core.observe_own(it as u64, own_sensors, &own_values);
             let done = core.finish_tick(it as u64, &poses, &own, &fused);
-            tick_samples.push(micros(t.elapsed()));
+            let tick_us = micros(t.elapsed());
             std::hint::black_box(done);
+            if timed {
+                kf_samples.push(kf_us);
+                qp_samples.push(qp_us);
+                tick_samples.push(tick_us);
+            }
         }
     }
     out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples)?);
@@ -488,7 +499,8 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     let mut tick_us = Vec::with_capacity(iterations);
     let mut share_us = Vec::with_capacity(iterations);
     let mut received = 0usize;
-    for it in 0..iterations {
+    let warmup = warmup_of(iterations);
+    for it in 0..warmup + iterations {
         let t = Instant::now();
         tick_out.send(tick)?;
         for inbox in &ticks_in {
@@ -497,7 +509,7 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
                 std::hint::black_box(Box::new(*w));
             });
         }
-        tick_us.push(micros(t.elapsed()));
+        let tick_elapsed = micros(t.elapsed());
 
         let t = Instant::now();
         for (out, m) in shares_out.iter_mut().zip(shares.iter_mut()) {
@@ -509,10 +521,13 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
                 std::hint::black_box(m.values().len());
             });
         }
-        share_us.push(micros(t.elapsed()));
+        if it >= warmup {
+            tick_us.push(tick_elapsed);
+            share_us.push(micros(t.elapsed()));
+        }
     }
     // Every subscriber got every tick and every other publisher's measurement (n² incl. its own).
-    let expected = iterations * (n + n * n);
+    let expected = (warmup + iterations) * (n + n * n);
     if received != expected {
         return Err(BenchError::Missing(format!("fan-out delivered {received} of {expected} messages")));
     }

@@ -58,8 +58,12 @@ pub struct IpcBenchArgs {
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Do not pin this process and the peer to two different CPUs.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "same_cpu")]
     pub no_pin: bool,
+    /// Pin both processes to one CPU (wake-ups without a cross-CPU interrupt); blocking cases
+    /// only, since two busy-polling processes on one CPU only measure the scheduler's time slice.
+    #[arg(long)]
+    pub same_cpu: bool,
     /// Directory holding resmon_bench_peer (default: next to this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
@@ -254,6 +258,7 @@ struct Placement {
 impl Placement {
     fn describe(&self) -> String {
         let pins = match (self.bench_cpu, self.peer_cpu) {
+            (Some(a), Some(b)) if a == b => format!("bench process and peer both pinned to CPU {a}"),
             (Some(a), Some(b)) => format!("bench process pinned to CPU {a}, peer to CPU {b}"),
             _ => "not pinned".to_string(),
         };
@@ -280,8 +285,15 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     }
     let peer_dir = super::binary_dir(args.bin_dir.as_deref(), PEER_BINARY)?;
     let allowed = sys::affinity().map_err(BenchError::io("sched_getaffinity"))?;
-    let pin = !args.no_pin && allowed.len() >= 2;
-    let placement = Placement { allowed: allowed.clone(), bench_cpu: pin.then(|| allowed[0]), peer_cpu: pin.then(|| allowed[1]) };
+    if allowed.is_empty() {
+        return Err(BenchError::Missing("sched_getaffinity reported no CPU".into()));
+    }
+    let placement = match (args.same_cpu, !args.no_pin && allowed.len() >= 2) {
+        (true, _) => Placement { allowed: allowed.clone(), bench_cpu: Some(allowed[0]), peer_cpu: Some(allowed[0]) },
+        (false, true) => Placement { allowed: allowed.clone(), bench_cpu: Some(allowed[0]), peer_cpu: Some(allowed[1]) },
+        (false, false) => Placement { allowed: allowed.clone(), bench_cpu: None, peer_cpu: None },
+    };
+    let waits: &[Wait] = if args.same_cpu { &[Wait::Block] } else { &[Wait::Poll, Wait::Block] };
     let guard = PrefixGuard::new("ipc");
     let socket_dir = tempfile_dir(&guard.prefix)?;
     let plan = Plan { prefix: guard.prefix.clone(), iterations, warmup: (iterations / 10).max(100), peer_exe: peer_dir.join(PEER_BINARY), peer_cpu: placement.peer_cpu, socket_dir: socket_dir.clone() };
@@ -294,7 +306,7 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     let mut result = Ok(());
     'cases: for payload in PayloadKind::ALL {
         for transport in [Transport::Iceoryx2, Transport::Uds] {
-            for wait in [Wait::Poll, Wait::Block] {
+            for &wait in waits {
                 match measure_case(&plan, transport, wait, payload) {
                     Ok(row) => rows.push(row),
                     Err(e) => {

@@ -81,9 +81,11 @@ pub fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
-/// Online CPUs.
+/// Online CPUs of the machine (not of this thread's affinity mask, which the IPC benchmark narrows).
 pub fn core_count() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    // SAFETY: sysconf only reads a system value.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if n > 0 { n as usize } else { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) }
 }
 
 /// `load average 1.2 0.9 0.8` from /proc/loadavg (other tenants' load explains tails).
@@ -168,9 +170,15 @@ mod tests {
     fn own_process_is_found_and_has_cpu_time() {
         let me = std::process::id();
         let before = process_cpu_ns(me).expect("schedstat of this process");
+        // The kernel folds a running thread's time into schedstat at scheduler ticks and
+        // switches, so spin for several ticks' worth (and yield) before reading again.
+        let started = std::time::Instant::now();
         let mut x = 0u64;
-        for i in 0..2_000_000u64 {
-            x = x.wrapping_mul(31).wrapping_add(i);
+        while started.elapsed() < std::time::Duration::from_millis(60) {
+            for i in 0..100_000u64 {
+                x = x.wrapping_mul(31).wrapping_add(i);
+            }
+            std::thread::yield_now();
         }
         std::hint::black_box(x);
         assert!(process_cpu_ns(me).unwrap() > before);
