@@ -7,6 +7,7 @@
 //! frame (a crash mid-write) is dropped on open; a bad checksum elsewhere is an error naming its
 //! offset. `resmon journal DIR` prints it.
 
+use ipc_types::records::BaseRecord;
 use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Write};
@@ -17,12 +18,37 @@ use std::path::{Path, PathBuf};
 pub enum JournalEntry {
     /// A new fault report was accepted (before it is planned and acknowledged).
     FaultAccepted { robot: u32, sensor: u32, detected_tick: u64, received_tick: u64 },
-    /// The decision for that fault, as published.
-    Decision { robot: u32, sensor: u32, detected_tick: u64, state: TeamState, verdict: String, decision_ms: f64 },
+    /// The decision for that fault, as published; `record` is its line in `base.jsonl` (a
+    /// `BaseRecord::Fault` as JSON: internally tagged enums do not fit bincode's format).
+    Decision { robot: u32, sensor: u32, detected_tick: u64, state: TeamState, record: String },
     /// The desired graph of `epoch` was realised at `tick`.
     Assembled { epoch: u64, tick: u64 },
-    /// Robots were declared lost (or rejoined) and the team re-planned.
-    TeamChanged { lost: Vec<u32>, rejoined: Vec<u32>, state: TeamState },
+    /// Robots were declared lost (or rejoined) and the team re-planned; `record` is its line in
+    /// `base.jsonl` (a `BaseRecord::TeamChanged` as JSON).
+    TeamChanged { lost: Vec<u32>, rejoined: Vec<u32>, state: TeamState, record: String },
+}
+
+impl JournalEntry {
+    /// The `base.jsonl` record this entry stands for (none for an accepted fault).
+    pub fn record(&self) -> Option<BaseRecord> {
+        match self {
+            JournalEntry::FaultAccepted { .. } => None,
+            JournalEntry::Decision { record, .. } | JournalEntry::TeamChanged { record, .. } => serde_json::from_str(record).ok(),
+            JournalEntry::Assembled { epoch, tick } => Some(BaseRecord::Assembled { epoch: *epoch, tick: *tick }),
+        }
+    }
+}
+
+/// A record as the journal stores it.
+pub fn record_json(record: &BaseRecord) -> String {
+    serde_json::to_string(record).unwrap_or_default()
+}
+
+/// The records of `entries` that are missing from a `base.jsonl` holding `recorded` records.
+/// The base station journals an event before it records it, so the records are always a prefix
+/// of the journal's: a crash between the two leaves only the tail to restore.
+pub fn unrecorded(entries: &[JournalEntry], recorded: usize) -> Vec<BaseRecord> {
+    entries.iter().filter_map(JournalEntry::record).skip(recorded).collect()
 }
 
 /// Everything the base station publishes: epoch, graph, Γ and the alive robots.
@@ -64,13 +90,21 @@ fn decode_all(path: &Path, bytes: &[u8]) -> Result<(Vec<JournalEntry>, usize), J
         if len > MAX_FRAME {
             return Err(corrupt(format!("frame length {len}")));
         }
+        // A torn last frame is dropped, unless an intact frame follows it: then its length was
+        // damaged, and dropping the rest would lose acknowledged entries.
         if bytes.len() - at - HEADER < len {
-            break; // torn last frame
+            if let Some(next) = intact_frame_from(bytes, at + 1) {
+                return Err(corrupt(format!("frame length {len} runs past the end, but an intact frame starts at byte {next}")));
+            }
+            break;
         }
         let payload = &bytes[at + HEADER..at + HEADER + len];
         if crc32fast::hash(payload) != crc {
             // A torn write can also leave a full-length frame of garbage at the very end.
             if at + HEADER + len == bytes.len() {
+                if let Some(next) = intact_frame_from(bytes, at + 1) {
+                    return Err(corrupt(format!("checksum mismatch, and an intact frame starts at byte {next}")));
+                }
                 break;
             }
             return Err(corrupt("checksum mismatch".into()));
@@ -80,6 +114,19 @@ fn decode_all(path: &Path, bytes: &[u8]) -> Result<(Vec<JournalEntry>, usize), J
         at += HEADER + len;
     }
     Ok((entries, at))
+}
+
+/// The first offset from `from` on where a whole frame with a matching checksum and a decodable
+/// entry starts (a torn tail holds none: a stray match needs a 32-bit checksum collision).
+fn intact_frame_from(bytes: &[u8], from: usize) -> Option<usize> {
+    (from..bytes.len().saturating_sub(HEADER - 1)).find(|&at| {
+        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes")) as usize;
+        let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
+        len <= MAX_FRAME
+            && bytes.len() - at - HEADER >= len
+            && crc32fast::hash(&bytes[at + HEADER..at + HEADER + len]) == crc
+            && bincode::serde::decode_from_slice::<JournalEntry, _>(&bytes[at + HEADER..at + HEADER + len], config()).is_ok()
+    })
 }
 
 /// Reads a journal (a missing file is an empty journal).
@@ -134,16 +181,20 @@ pub fn describe(e: &JournalEntry) -> String {
         JournalEntry::FaultAccepted { robot, sensor, detected_tick, received_tick } => {
             format!("fault accepted: robot {} sensor {} (first silent at tick {detected_tick}, received at tick {received_tick})", robot + 1, sensor + 1)
         }
-        JournalEntry::Decision { robot, sensor, state, verdict, decision_ms, .. } => format!(
-            "decision for robot {} sensor {}: {verdict} in {decision_ms:.3} ms → epoch {} at tick {}, edges [{}]",
+        JournalEntry::Decision { robot, sensor, state, .. } => format!(
+            "decision for robot {} sensor {}: {} → epoch {} at tick {}, edges [{}]",
             robot + 1,
             sensor + 1,
+            match e.record() {
+                Some(BaseRecord::Fault { verdict, decision_ms, .. }) => format!("{verdict} in {decision_ms:.3} ms"),
+                other => format!("unexpected record {other:?}"),
+            },
             state.epoch,
             state.decided_tick,
             edges(state)
         ),
         JournalEntry::Assembled { epoch, tick } => format!("epoch {epoch} assembled at tick {tick}"),
-        JournalEntry::TeamChanged { lost, rejoined, state } => {
+        JournalEntry::TeamChanged { lost, rejoined, state, .. } => {
             format!("team changed: lost [{}], rejoined [{}] → epoch {} at tick {}, edges [{}]", ids(lost), ids(rejoined), state.epoch, state.decided_tick, edges(state))
         }
     }
@@ -163,7 +214,7 @@ mod tests {
         let path = dir.path().join("data/base.journal");
         let entries = vec![
             JournalEntry::FaultAccepted { robot: 6, sensor: 3, detected_tick: 150, received_tick: 152 },
-            JournalEntry::Decision { robot: 6, sensor: 3, detected_tick: 150, state: state(2), verdict: "reconfigured".into(), decision_ms: 0.3 },
+            JournalEntry::Decision { robot: 6, sensor: 3, detected_tick: 150, state: state(2), record: record_json(&fault_record(2)) },
             JournalEntry::Assembled { epoch: 2, tick: 215 },
         ];
         {
@@ -179,9 +230,21 @@ mod tests {
         let (mut j, back) = Journal::open(&path).unwrap();
         assert_eq!(back, entries);
         assert_eq!(std::fs::metadata(&path).unwrap().len(), good_len, "the torn frame is cut off");
-        j.append(&JournalEntry::TeamChanged { lost: vec![2], rejoined: vec![], state: state(3) }).unwrap();
-        assert_eq!(read_journal(&path).unwrap().len(), 4);
-        assert!(describe(&back[1]).contains("robot 7 sensor 4: reconfigured"));
+        let team_changed = BaseRecord::TeamChanged { tick: 300, lost: vec![3], rejoined: vec![], added: vec![[1, 2]], removed: vec![], epoch: 3, alive: vec![1, 2] };
+        j.append(&JournalEntry::TeamChanged { lost: vec![2], rejoined: vec![], state: state(3), record: record_json(&team_changed) }).unwrap();
+        let all = read_journal(&path).unwrap();
+        assert_eq!(all.len(), 4);
+        assert!(describe(&back[1]).contains("robot 7 sensor 4: reconfigured in 0.300 ms"), "{}", describe(&back[1]));
+        // The base.jsonl records missing after a crash between journaling and recording.
+        let records = vec![fault_record(2), BaseRecord::Assembled { epoch: 2, tick: 215 }, team_changed];
+        assert_eq!(unrecorded(&all, 0), records);
+        assert_eq!(unrecorded(&all, 2), records[2..].to_vec());
+        assert!(unrecorded(&all, 3).is_empty());
+        assert!(unrecorded(&all, 7).is_empty());
+    }
+
+    fn fault_record(epoch: u64) -> BaseRecord {
+        BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: "reconfigured".into(), lost_oho: vec![8], added: vec![[4, 8]], removed: vec![], decision_ms: 0.3, epoch, decided_tick: 152, objective: Some(1.5) }
     }
 
     #[test]

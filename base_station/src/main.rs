@@ -26,6 +26,9 @@ struct Args {
     robot_lost_grace_s: f64,
 }
 
+/// Chaos testing (`resmon chaos`): milliseconds to pause between accepting a fault and deciding it.
+const CHAOS_PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
+
 /// How long to wait for the next tick before checking again.
 const IDLE_WAIT: Duration = Duration::from_secs(1);
 
@@ -46,6 +49,11 @@ fn bits_u32(mask: u128) -> Vec<u32> {
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    // Checked before any IPC resource exists; a finite value beyond `Duration` is refused too.
+    let grace = Some(args.robot_lost_grace_s)
+        .filter(|g| g.is_finite() && *g > 0.0)
+        .and_then(|g| Duration::try_from_secs_f64(g).ok())
+        .ok_or_else(|| format!("--robot-lost-grace-s must be a positive number of seconds, got {}", args.robot_lost_grace_s))?;
     let mut shell = ProcessShell::start(&args.common, "base_station")?;
     let s = shell.scenario.clone();
     let n = s.robot_count();
@@ -60,11 +68,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let _g1 = waitset.attach_notification(ticks_in.listener())?;
     let _g2 = waitset.attach_notification(statuses_in.listener())?;
     let _g3 = waitset.attach_notification(reports_in.listener())?;
-    let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "base.jsonl"))?;
-    if !(args.robot_lost_grace_s.is_finite() && args.robot_lost_grace_s > 0.0) {
-        return Err(format!("--robot-lost-grace-s must be positive, got {}", args.robot_lost_grace_s).into());
-    }
-    let grace = Duration::from_secs_f64(args.robot_lost_grace_s);
+    let records_path = data_path(shell.run_dir(), "base.jsonl");
+    let mut records = JsonlWriter::append(&records_path)?;
+    let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {
+        Ok(v) => Duration::from_millis(v.parse::<u64>().map_err(|e| format!("{CHAOS_PLAN_DELAY_ENV}={v:?}: {e}"))?),
+        Err(_) => Duration::ZERO,
+    };
 
     // A restarted base station replays its journal, then re-plans a decision that was in flight.
     let (mut journal, entries) = Journal::open(&data_path(shell.run_dir(), "base.journal"))?;
@@ -73,6 +82,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         info!("replayed {} journal entries: epoch {}, {} decision(s) in flight", entries.len(), station.epoch(), in_flight.len());
     }
     let mut pending_decisions = in_flight;
+    // Journaled before recorded: restore the records a crash in between left out.
+    let recorded = if entries.is_empty() { 0 } else { ipc_types::records::read_jsonl::<BaseRecord>(&records_path)?.len() };
+    let missing = base_station::journal::unrecorded(&entries, recorded);
+    if !missing.is_empty() {
+        info!("restoring {} record(s) from the journal", missing.len());
+        for r in &missing {
+            records.write(r)?;
+        }
+        records.flush()?;
+    }
 
     graph_out.send(&station.message(u64::MAX))?;
     shell.signal_ready()?;
@@ -140,7 +159,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         let rejoined = heard & everyone & !alive;
         if let Some(record) = station.change_team(lost, rejoined, t, poses) {
             warn!("team changed: {record:?}");
-            journal.append(&JournalEntry::TeamChanged { lost: bits_u32(lost), rejoined: bits_u32(rejoined), state: station.team_state(t) })?;
+            journal.append(&JournalEntry::TeamChanged { lost: bits_u32(lost), rejoined: bits_u32(rejoined), state: station.team_state(t), record: base_station::journal::record_json(&record) })?;
             records.write(&record)?;
             records.flush()?;
         }
@@ -155,16 +174,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 pending_decisions.push(f);
             }
         }
+        // Chaos testing only: a pause between accepting and deciding, so a kill can land mid-plan.
+        if chaos_plan_delay > Duration::ZERO && !pending_decisions.is_empty() {
+            std::thread::sleep(chaos_plan_delay);
+        }
         // Decide in (tick, robot, sensor) order so the decisions do not depend on arrival order.
         pending_decisions.sort();
         for fault in std::mem::take(&mut pending_decisions) {
             if let Some(record) = station.decide(fault, t, poses) {
                 info!("fault: robot {} sensor {} (tick {}): {:?}", fault.robot + 1, fault.sensor + 1, fault.detected_tick, record);
-                let (verdict, decision_ms) = match &record {
-                    BaseRecord::Fault { verdict, decision_ms, .. } => (verdict.clone(), *decision_ms),
-                    _ => (String::new(), 0.0),
-                };
-                journal.append(&JournalEntry::Decision { robot: fault.robot as u32, sensor: fault.sensor as u32, detected_tick: fault.detected_tick, state: station.team_state(t), verdict, decision_ms })?;
+                journal.append(&JournalEntry::Decision { robot: fault.robot as u32, sensor: fault.sensor as u32, detected_tick: fault.detected_tick, state: station.team_state(t), record: base_station::journal::record_json(&record) })?;
                 records.write(&record)?;
                 records.flush()?;
             }
@@ -179,6 +198,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 journal.append(&JournalEntry::Assembled { epoch, tick })?;
             }
             records.write(&record)?;
+            records.flush()?;
         }
         graph_out.send(&station.message(t))?;
     }

@@ -85,11 +85,25 @@ impl StationCore {
         for e in entries {
             match e {
                 JournalEntry::FaultAccepted { robot, sensor, detected_tick, .. } => {
-                    in_flight.push(Fault { detected_tick: *detected_tick, robot: *robot as usize, sensor: *sensor as usize });
+                    let f = Fault { detected_tick: *detected_tick, robot: *robot as usize, sensor: *sensor as usize };
+                    // In flight once, and only if undecided and of this team (a journal left by
+                    // another scenario's run names robots and sensors this one lacks).
+                    let listed = in_flight.iter().any(|g| (g.robot, g.sensor) == (f.robot, f.sensor));
+                    if self.in_team(&f) && self.is_new(&f) && !listed {
+                        in_flight.push(f);
+                    }
                 }
-                JournalEntry::Decision { robot, sensor, state, verdict, .. } => {
-                    in_flight.retain(|f| !(f.robot == *robot as usize && f.sensor == *sensor as usize));
-                    self.applied.insert((*robot as usize, *sensor as usize));
+                JournalEntry::Decision { robot, sensor, state, .. } => {
+                    let f = Fault { detected_tick: 0, robot: *robot as usize, sensor: *sensor as usize };
+                    // Applied once: a repeated decision would roll the state back.
+                    if !self.in_team(&f) || !self.applied.insert((f.robot, f.sensor)) {
+                        continue;
+                    }
+                    let verdict = match e.record() {
+                        Some(BaseRecord::Fault { verdict, .. }) => verdict,
+                        _ => String::new(),
+                    };
+                    in_flight.retain(|g| (g.robot, g.sensor) != (f.robot, f.sensor));
                     self.last_verdict = match verdict.as_str() {
                         "benign" => Verdict::Benign,
                         "reconfigured" => Verdict::Reconfigured,
@@ -105,24 +119,37 @@ impl StationCore {
                         self.assembling = None;
                     }
                 }
-                JournalEntry::TeamChanged { state, .. } => self.adopt_state(state),
+                JournalEntry::TeamChanged { state, .. } => {
+                    // As `change_team` does: new edges are to be assembled.
+                    let added = matches!(e.record(), Some(BaseRecord::TeamChanged { added, .. }) if !added.is_empty());
+                    if self.adopt_state(state) && added {
+                        self.assembling = Some(state.epoch);
+                    }
+                }
             }
         }
         in_flight
     }
 
-    fn adopt_state(&mut self, st: &TeamState) {
+    /// Whether a fault names a robot and a sensor of this team.
+    fn in_team(&self, f: &Fault) -> bool {
+        f.robot < self.graph.n() && f.sensor < self.model.sensor_count()
+    }
+
+    /// Takes a journaled state as a whole, or not at all: not one of another team, and not an
+    /// epoch already passed (a repeated entry).
+    fn adopt_state(&mut self, st: &TeamState) -> bool {
         let n = self.graph.n();
-        if st.resources.len() != n {
-            return;
+        if st.resources.len() != n || st.epoch <= self.epoch {
+            return false;
         }
         let edges: Vec<(usize, usize)> = st.edges.iter().map(|&(i, j)| (i as usize, j as usize)).collect();
-        if let Ok(g) = Graph::from_edges(n, &edges) {
-            self.graph = g;
-        }
+        let Ok(g) = Graph::from_edges(n, &edges) else { return false };
+        self.graph = g;
         self.resources = st.resources.clone();
         self.alive = st.alive;
         self.epoch = st.epoch;
+        true
     }
 
     /// Robots leave (`lost`) or come back (`rejoined`); the team is planned again over the alive
@@ -304,8 +331,8 @@ mod tests {
             if k == 2 {
                 break; // the base station dies before deciding the third fault
             }
-            st.decide(f, tick + 2, &poses).unwrap();
-            journal.push(JournalEntry::Decision { robot: robot as u32, sensor: sensor as u32, detected_tick: tick, state: st.team_state(tick + 2), verdict: "x".into(), decision_ms: 0.0 });
+            let record = st.decide(f, tick + 2, &poses).unwrap();
+            journal.push(JournalEntry::Decision { robot: robot as u32, sensor: sensor as u32, detected_tick: tick, state: st.team_state(tick + 2), record: crate::journal::record_json(&record) });
         }
         let mut again = StationCore::new(&s, Policy::Exact);
         let in_flight = again.restore(&journal);

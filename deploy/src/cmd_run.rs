@@ -121,14 +121,30 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
     }
 
     // Progress until the world finishes (or the supervisor gives up / a signal arrives).
-    let mut progress = Progress::new(&run_dir, scenario.file.team.ticks, !args.quiet);
+    // A live terminal view when stdout is a terminal (and not --quiet), else the plain progress.
+    let mut live = crate::live_view::LiveView::start_if_terminal(!args.quiet, &prefix, &scenario, args.mode, &run_dir);
+    let mut progress = Progress::new(&run_dir, scenario.file.team.ticks, !args.quiet && live.is_none());
     handle.wait_until(None, |status| {
         progress.update();
+        if let Some(view) = &mut live {
+            view.show(status);
+        }
         signal_received() || status.failed || status.process("world").is_some_and(|p| p.clean_exits > 0 || p.gave_up || p.state == ProcessState::Exited)
     });
     // Agents and the base station exit on the world's final tick; give them time to flush.
-    handle.wait_until(Some(Duration::from_secs(10)), |status| status.processes.iter().all(|p| matches!(p.state, ProcessState::Exited | ProcessState::GaveUp | ProcessState::Stopped)));
+    handle.wait_until(Some(Duration::from_secs(10)), |status| {
+        if let Some(view) = &mut live {
+            view.show(status);
+        }
+        status.processes.iter().all(|p| matches!(p.state, ProcessState::Exited | ProcessState::GaveUp | ProcessState::Stopped))
+    });
     let report = handle.shutdown()?;
+    if let Some(view) = live.take() {
+        // Restores the terminal and prints the view's log of faults and decisions.
+        if let Err(e) = view.finish(&handle.status()) {
+            eprintln!("resmon run: live view: {e}");
+        }
+    }
     progress.update();
     progress.finish();
     crate::procs::remove_run_files(&prefix);

@@ -426,8 +426,16 @@ fn seconds(field: &str, value: f64, bound: Bound) -> Result<Duration> {
             format!("must be {requirement}, got {value}"),
         ));
     }
-    Duration::try_from_secs_f64(value)
-        .map_err(|e| invalid(field, format!("{value} s is not a valid duration: {e}")))
+    let duration = Duration::try_from_secs_f64(value)
+        .map_err(|e| invalid(field, format!("{value} s is not a valid duration: {e}")))?;
+    if matches!(bound, Bound::Positive) && duration.is_zero() {
+        // Below 1 ns: a deadline that would expire at once.
+        return Err(invalid(
+            field,
+            format!("must be {requirement}, got {value} (shorter than 1 ns)"),
+        ));
+    }
+    Ok(duration)
 }
 
 struct ProcessDurations {

@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{bench, cmd_model, cmd_plan, cmd_run, cmd_study};
+use deploy::{bench, chaos, cmd_journal, cmd_model, cmd_plan, cmd_replay, cmd_run, cmd_study};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -25,6 +25,12 @@ enum Command {
     /// Benchmarks of this machine: IPC latency (iceoryx2 vs Unix socket) and the full control loop.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Chaos suite: kill agents and the base station mid-reconfiguration and check recovery.
+    Chaos(chaos::ChaosArgs),
+    /// Print a base station's journal (a run directory, or the journal file itself).
+    Journal(cmd_journal::JournalArgs),
+    /// Regenerate a run's summary, time series and figures from its recording (RUN_DIR/run.mcap) alone.
+    Replay(cmd_replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +41,11 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run::run(args).map(|(summary, dir)| cmd_run::final_line(&summary, &dir) + "\n").map_err(Into::into),
         Command::Study(cmd) => cmd_study::run(cmd).map_err(Into::into),
         Command::Bench(cmd) => bench::run(cmd).map_err(Into::into),
+        Command::Chaos(args) => chaos::run(args).map_err(Into::into).and_then(|(outcomes, table)| {
+            if outcomes.iter().all(|o| o.passed()) { Ok(table) } else { Err(format!("{table}some chaos runs failed").into()) }
+        }),
+        Command::Journal(args) => cmd_journal::run(args).map_err(Into::into),
+        Command::Replay(args) => cmd_replay::run(args).map_err(Into::into),
     };
     match result {
         Ok(text) => {

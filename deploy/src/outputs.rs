@@ -10,6 +10,9 @@ use std::path::Path;
 use team_model::sensors::set_members;
 use team_model::Scenario;
 
+/// The process name of the recorder's stats.
+const RECORDER: &str = "recorder";
+
 /// One fault of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FaultSummary {
@@ -58,7 +61,12 @@ pub struct Summary {
     pub lost_robots: Vec<usize>,
     pub team_changes: Vec<TeamChangeSummary>,
     pub robots: Vec<RobotSummary>,
+    /// Messages the control loop's processes (world, agents, base station) failed to receive.
     pub dropped_messages: u64,
+    /// Messages the recorder could not keep up with (it never slows the loop, so it drops
+    /// instead); like `decision_ms`, it depends on the machine's load, not on the scenario.
+    #[serde(default)]
+    pub recorder_dropped: u64,
     pub invalid_messages: u64,
     pub qp_fallbacks: u64,
     pub deadline_misses: u64,
@@ -86,12 +94,13 @@ pub fn read_records(run_dir: &Path, s: &Scenario) -> Result<RunRecords, RecordEr
     let mut agents = Vec::new();
     for id in 1..=s.robot_count() {
         agents.push(match optional(&format!("agent-{id}.jsonl"))? {
-            Some(p) => read_jsonl(&p)?,
+            Some(p) => latest_per_tick(read_jsonl(&p)?),
             None => Vec::new(),
         });
     }
     let mut stats = Vec::new();
-    let names = std::iter::once("world".to_string()).chain(std::iter::once("base_station".to_string())).chain((1..=s.robot_count()).map(|i| format!("agent-{i}")));
+    // The recorder's counters too: messages it dropped show in `recorder_dropped`.
+    let names = std::iter::once("world".to_string()).chain(std::iter::once("base_station".to_string())).chain((1..=s.robot_count()).map(|i| format!("agent-{i}"))).chain(std::iter::once(RECORDER.to_string()));
     for name in names {
         if let Some(p) = optional(&format!("{name}.stats.json"))? {
             let text = std::fs::read_to_string(&p).map_err(|source| RecordError::Open { path: p.clone(), source })?;
@@ -100,6 +109,13 @@ pub fn read_records(run_dir: &Path, s: &Scenario) -> Result<RunRecords, RecordEr
         }
     }
     Ok(RunRecords { world, agents, base, stats })
+}
+
+/// One record per tick, in tick order: a restarted agent may record again the tick it was
+/// killed in; its later record is the one the team saw.
+pub fn latest_per_tick(records: Vec<AgentRecord>) -> Vec<AgentRecord> {
+    let by_tick: BTreeMap<u64, AgentRecord> = records.into_iter().map(|r| (r.tick, r)).collect();
+    by_tick.into_values().collect()
 }
 
 /// Mean absolute estimation error per axis (x, y, z over the drones), or over the whole state
@@ -126,36 +142,66 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     (count > 0).then(|| sum / count as f64)
 }
 
+/// The base station's desired team replayed from its records onto the scenario's initial one:
+/// the desired graph, Γ and the robots alive (0-based, as in the libraries).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesiredTeam {
+    pub graph: team_model::Graph,
+    pub resources: Vec<team_model::sensors::SensorSet>,
+    pub alive: u128,
+}
+
+impl DesiredTeam {
+    /// The scenario's initial graph and Γ, every robot alive.
+    pub fn initial(s: &Scenario) -> Self {
+        let alive = if s.robot_count() >= 128 { u128::MAX } else { (1u128 << s.robot_count()) - 1 };
+        Self { graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive }
+    }
+
+    /// Applies one base-station record, as the station did: a team change removes before it
+    /// adds, a fault adds before it removes and clears the failed sensor; an assembly changes
+    /// nothing. Ids outside the team (a corrupt recording) are skipped.
+    pub fn apply(&mut self, b: &BaseRecord) {
+        let n = self.graph.n();
+        let valid = |[i, j]: [usize; 2]| (1..=n).contains(&i) && (1..=n).contains(&j);
+        let (add, remove, add_first) = match b {
+            BaseRecord::TeamChanged { added, removed, alive, .. } => {
+                self.alive = alive.iter().filter(|&&i| (1..=128).contains(&i)).fold(0u128, |m, i| m | 1u128 << (i - 1));
+                (added, removed, false)
+            }
+            BaseRecord::Fault { robot, sensor, added, removed, .. } => {
+                if let (Some(g), true) = (robot.checked_sub(1).and_then(|r| self.resources.get_mut(r)), (1..=32).contains(sensor)) {
+                    *g &= !(1 << (sensor - 1));
+                }
+                (added, removed, true)
+            }
+            BaseRecord::Assembled { .. } => return,
+        };
+        let add_all = |g: &mut team_model::Graph| add.iter().filter(|e| valid(**e)).for_each(|[i, j]| g.add_edge(i - 1, j - 1));
+        let remove_all = |g: &mut team_model::Graph| remove.iter().filter(|e| valid(**e)).for_each(|[i, j]| g.remove_edge(i - 1, j - 1));
+        if add_first {
+            add_all(&mut self.graph);
+            remove_all(&mut self.graph);
+        } else {
+            remove_all(&mut self.graph);
+            add_all(&mut self.graph);
+        }
+    }
+}
+
 /// Builds the summary of a run.
 pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
     let truth: BTreeMap<u64, &WorldRecord> = r.world.iter().map(|w| (w.tick, w)).collect();
     let assembled: Vec<(u64, u64)> = r.base.iter().filter_map(|b| if let BaseRecord::Assembled { epoch, tick } = b { Some((*epoch, *tick)) } else { None }).collect();
-    let mut graph = s.initial_graph.clone();
-    let mut resources = s.initial_resources.clone();
+    let mut team = DesiredTeam::initial(s);
     let mut faults = Vec::new();
     let mut team_changes = Vec::new();
-    let mut alive: u128 = if s.robot_count() >= 128 { u128::MAX } else { (1u128 << s.robot_count()) - 1 };
     for b in &r.base {
-        if let BaseRecord::TeamChanged { tick, lost, rejoined, added, removed, epoch, alive: now_alive } = b {
-            for [i, j] in removed {
-                graph.remove_edge(i - 1, j - 1);
-            }
-            for [i, j] in added {
-                graph.add_edge(i - 1, j - 1);
-            }
-            alive = now_alive.iter().fold(0u128, |m, i| m | 1u128 << (i - 1));
+        team.apply(b);
+        if let BaseRecord::TeamChanged { tick, lost, rejoined, added, removed, epoch, .. } = b {
             team_changes.push(TeamChangeSummary { tick: *tick, lost: lost.clone(), rejoined: rejoined.clone(), added: added.clone(), removed: removed.clone(), epoch: *epoch });
         }
         if let BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, objective, .. } = b {
-            for [i, j] in added {
-                graph.add_edge(i - 1, j - 1);
-            }
-            for [i, j] in removed {
-                graph.remove_edge(i - 1, j - 1);
-            }
-            if let Some(g) = resources.get_mut(robot - 1) {
-                *g &= !(1 << (sensor - 1));
-            }
             let assembled_tick = if verdict == "reconfigured" { assembled.iter().find(|(e, _)| e >= epoch).map(|(_, t)| *t) } else { None };
             faults.push(FaultSummary {
                 tick: *tick,
@@ -188,6 +234,7 @@ pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
         })
         .collect();
     let total = |f: fn(&ProcessStats) -> u64| r.stats.iter().map(f).sum::<u64>();
+    let DesiredTeam { graph, resources, alive } = team;
     Summary {
         ticks: r.world.len() as u64,
         faults,
@@ -197,7 +244,8 @@ pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
         lost_robots: team_model::graph::bits(!alive).filter(|&i| i < s.robot_count()).map(|i| i + 1).collect(),
         team_changes,
         robots,
-        dropped_messages: total(|p| p.dropped),
+        dropped_messages: total(|p| if p.process == RECORDER { 0 } else { p.dropped }),
+        recorder_dropped: total(|p| if p.process == RECORDER { p.dropped } else { 0 }),
         invalid_messages: total(|p| p.invalid),
         qp_fallbacks: total(|p| p.qp_fallbacks),
         deadline_misses: total(|p| p.deadline_misses),
@@ -243,20 +291,28 @@ pub fn write_outputs(run_dir: &Path, s: &Scenario) -> Result<Summary, String> {
     write_outputs_from(run_dir, s, &records)
 }
 
-/// Writes `summary.json` and `timeseries.csv` into `out_dir` from `records` (a run's files, or
-/// a recording); returns the summary.
+/// Writes `summary.json`, `timeseries.csv` and the figures (`figures/`) into `out_dir` from
+/// `records` (a run's files, or a recording); returns the summary.
 pub fn write_outputs_from(out_dir: &Path, s: &Scenario, records: &RunRecords) -> Result<Summary, String> {
     let run_dir = out_dir;
     let summary = summarize(s, records);
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(run_dir.join("summary.json"), json + "\n").map_err(|e| format!("cannot write summary.json: {e}"))?;
     std::fs::write(run_dir.join("timeseries.csv"), timeseries_csv(s, records)).map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
+    crate::figures::write_run_figures(out_dir, s, records)?;
     Ok(summary)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tick_recorded_twice_keeps_its_later_record() {
+        let rec = |tick, epoch| AgentRecord { tick, robot: 1, epoch, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: vec![], neighbours_heard: vec![], qp_mode: "nominal".into() };
+        let kept = latest_per_tick(vec![rec(1, 1), rec(2, 1), rec(2, 2), rec(3, 2)]);
+        assert_eq!(kept.iter().map(|r| (r.tick, r.epoch)).collect::<Vec<_>>(), [(1, 1), (2, 2), (3, 2)]);
+    }
 
     #[test]
     fn axis_errors_average_over_drones() {

@@ -49,7 +49,7 @@ fn assert_error(text: &str, fragments: &[&str]) {
 }
 
 #[test]
-fn the_paper_launch_file_starts_world_agents_then_base_station() {
+fn the_paper_launch_file_starts_world_recorder_agents_then_base_station() {
     let launch = LaunchFile::load(paper_path()).unwrap();
     assert_eq!(launch.supervisor.robot_lost_grace_s, Some(3.0));
     assert_eq!(
@@ -60,7 +60,7 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
     let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(
         names,
-        vec!["world", "agent-1", "agent-2", "agent-3", "base_station"]
+        vec!["world", "recorder", "agent-1", "agent-2", "agent-3", "base_station"]
     );
 
     let common = [
@@ -75,11 +75,12 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
     ];
     assert_eq!(specs[0].command, "process_sim");
     assert_eq!(specs[0].args, common);
-    assert_eq!(specs[4].command, "base_station");
+    assert_eq!((specs[1].command.as_str(), &specs[1].args[..]), ("recorder", &common.map(String::from)[..]));
+    assert_eq!(specs[5].command, "base_station");
     let mut base_args: Vec<&str> = common.to_vec();
     base_args.extend(["--robot-lost-grace-s", "3"]);
-    assert_eq!(specs[4].args, base_args);
-    for (spec, robot) in specs[1..4].iter().zip(1u32..) {
+    assert_eq!(specs[5].args, base_args);
+    for (spec, robot) in specs[2..5].iter().zip(1u32..) {
         assert_eq!(spec.command, "robot_agent");
         assert_eq!(spec.robot, Some(robot));
         let mut expected = vec!["--robot".to_string(), robot.to_string()];
@@ -89,22 +90,25 @@ fn the_paper_launch_file_starts_world_agents_then_base_station() {
 
     assert_eq!(specs[0].restart, RestartPolicy::Never);
     assert!(specs[0].critical);
-    for spec in &specs[1..] {
+    // The recorder: never restarted (a restart would start run.mcap anew) and not critical.
+    assert_eq!(specs[1].restart, RestartPolicy::Never);
+    assert!(!specs[1].critical);
+    for spec in &specs[2..] {
         assert_eq!(spec.restart, RestartPolicy::OnFailure);
         assert_eq!(
             (spec.max_restarts, spec.restart_window),
             (3, Duration::from_secs(30))
         );
     }
-    assert!(specs[1..4].iter().all(|s| !s.critical));
-    // The world is not watched for heartbeats; agents and the base station are.
+    assert!(specs[2..5].iter().all(|s| !s.critical));
+    // The world is not watched for heartbeats; the recorder, agents and the base station are.
     assert_eq!(specs[0].liveness_timeout, None);
     assert!(
         specs[1..]
             .iter()
             .all(|s| s.liveness_timeout == Some(Duration::from_secs(10)))
     );
-    assert!(specs[4].critical);
+    assert!(specs[5].critical);
     assert!(
         specs
             .iter()

@@ -126,22 +126,50 @@ pub struct JsonlWriter {
 }
 
 impl JsonlWriter {
+    /// Opens `path` for appending. A torn last line (a process killed mid-write) is cut off
+    /// first, so that the records appended after it stay readable: it was never complete.
     pub fn append(path: &Path) -> Result<Self, RecordError> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|source| RecordError::Open { path: dir.into(), source })?;
         }
-        let file = OpenOptions::new().create(true).append(true).open(path).map_err(|source| RecordError::Open { path: path.into(), source })?;
+        let open_err = |source| RecordError::Open { path: path.into(), source };
+        let mut file = OpenOptions::new().create(true).read(true).append(true).open(path).map_err(open_err)?;
+        let complete = complete_lines_len(&mut file).map_err(open_err)?;
+        if complete < file.metadata().map_err(open_err)?.len() {
+            file.set_len(complete).map_err(open_err)?;
+        }
         Ok(Self { path: path.into(), out: BufWriter::new(file) })
     }
 
+    /// Buffers one record as one line; the line and its newline go to the file together.
     pub fn write<T: Serialize>(&mut self, record: &T) -> Result<(), RecordError> {
-        let line = serde_json::to_string(record).map_err(|e| RecordError::Write { path: self.path.clone(), source: e.into() })?;
-        writeln!(self.out, "{line}").map_err(|source| RecordError::Write { path: self.path.clone(), source })
+        let mut line = serde_json::to_vec(record).map_err(|e| RecordError::Write { path: self.path.clone(), source: e.into() })?;
+        line.push(b'\n');
+        self.out.write_all(&line).map_err(|source| RecordError::Write { path: self.path.clone(), source })
     }
 
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.out.flush().map_err(|source| RecordError::Write { path: self.path.clone(), source })
     }
+}
+
+/// The length of the file up to and including its last newline.
+fn complete_lines_len(file: &mut File) -> std::io::Result<u64> {
+    use std::io::{Read, Seek, SeekFrom};
+    let len = file.metadata()?.len();
+    let mut end = len;
+    let mut chunk = [0u8; 4096];
+    while end > 0 {
+        let start = end.saturating_sub(chunk.len() as u64);
+        let part = &mut chunk[..(end - start) as usize];
+        file.seek(SeekFrom::Start(start))?;
+        file.read_exact(part)?;
+        if let Some(i) = part.iter().rposition(|&b| b == b'\n') {
+            return Ok(start + i as u64 + 1);
+        }
+        end = start;
+    }
+    Ok(0)
 }
 
 /// Reads every record of a JSON-lines file; a malformed line is an error naming it, except a
@@ -161,6 +189,33 @@ pub fn read_jsonl<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordErro
         }
     }
     Ok(out)
+}
+
+/// The last complete record of a JSON-lines file, read from its end (a restarted process needs
+/// only its latest record, and the file grows with the run). `None` when there is none.
+pub fn read_last_jsonl<T: DeserializeOwned>(path: &Path) -> Result<Option<T>, RecordError> {
+    use std::io::{Read, Seek, SeekFrom};
+    let open_err = |source| RecordError::Open { path: path.into(), source };
+    let mut file = File::open(path).map_err(open_err)?;
+    let end = complete_lines_len(&mut file).map_err(open_err)?;
+    // The start of the last complete line: the newline before it, searched in growing windows.
+    let mut window = 4096u64;
+    loop {
+        let start = end.saturating_sub(window);
+        let mut buf = vec![0u8; (end - start) as usize];
+        file.seek(SeekFrom::Start(start)).map_err(open_err)?;
+        file.read_exact(&mut buf).map_err(open_err)?;
+        let body = buf.strip_suffix(b"\n").unwrap_or(&buf);
+        match body.iter().rposition(|&b| b == b'\n') {
+            Some(i) => return parse_line(path, &body[i + 1..]).map(Some),
+            None if start == 0 => return if body.iter().all(u8::is_ascii_whitespace) { Ok(None) } else { parse_line(path, body).map(Some) },
+            None => window *= 4,
+        }
+    }
+}
+
+fn parse_line<T: DeserializeOwned>(path: &Path, line: &[u8]) -> Result<T, RecordError> {
+    serde_json::from_slice(line).map_err(|e| RecordError::Parse { path: path.into(), line: 0, message: e.to_string() })
 }
 
 /// `RUN_DIR/data/<name>`.
@@ -200,6 +255,54 @@ mod tests {
         let err = read_jsonl::<BaseRecord>(&path).unwrap_err().to_string();
         assert!(err.contains(":2:"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn appending_after_a_torn_line_cuts_it_off() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("agent-1.jsonl");
+        // Longer than one read chunk, so the search for the last newline crosses chunks.
+        let long = BaseRecord::TeamChanged { tick: 1, lost: (1..2000).collect(), rejoined: vec![], added: vec![], removed: vec![], epoch: 2, alive: vec![] };
+        {
+            let mut w = JsonlWriter::append(&path).unwrap();
+            w.write(&BaseRecord::Assembled { epoch: 1, tick: 1 }).unwrap();
+            w.write(&long).unwrap();
+            w.flush().unwrap();
+        }
+        let intact = std::fs::read(&path).unwrap();
+        // Killed mid-line, then restarted: the torn line goes, the next record is readable.
+        std::fs::OpenOptions::new().append(true).open(&path).unwrap().write_all(&intact[..intact.len() - 7]).unwrap();
+        let mut w = JsonlWriter::append(&path).unwrap();
+        w.write(&BaseRecord::Assembled { epoch: 3, tick: 9 }).unwrap();
+        w.flush().unwrap();
+        let back: Vec<BaseRecord> = read_jsonl(&path).unwrap();
+        assert_eq!(back.len(), 4, "two records, the complete first line of the torn copy, and the new one");
+        assert_eq!(back[1], long);
+        assert_eq!(back[3], BaseRecord::Assembled { epoch: 3, tick: 9 });
+        assert_eq!(read_last_jsonl::<BaseRecord>(&path).unwrap(), Some(BaseRecord::Assembled { epoch: 3, tick: 9 }));
+        // A file that is one torn line becomes empty.
+        std::fs::write(&path, b"{\"kind\"").unwrap();
+        drop(JsonlWriter::append(&path).unwrap());
+        assert_eq!(std::fs::read(&path).unwrap(), b"");
+        assert_eq!(read_last_jsonl::<BaseRecord>(&path).unwrap(), None);
+    }
+
+    #[test]
+    fn the_last_record_is_read_from_the_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        let mut w = JsonlWriter::append(&path).unwrap();
+        // Records longer than the first search window, so the window has to grow.
+        for tick in 0..50 {
+            w.write(&BaseRecord::TeamChanged { tick, lost: (0..1500).collect(), rejoined: vec![], added: vec![], removed: vec![], epoch: tick, alive: vec![] }).unwrap();
+        }
+        w.flush().unwrap();
+        let all: Vec<BaseRecord> = read_jsonl(&path).unwrap();
+        assert_eq!(read_last_jsonl::<BaseRecord>(&path).unwrap().as_ref(), all.last());
+        std::fs::write(&path, "{\"kind\":\"assembled\",\"epoch\":1,\"tick\":2}\n").unwrap();
+        assert_eq!(read_last_jsonl::<BaseRecord>(&path).unwrap(), Some(BaseRecord::Assembled { epoch: 1, tick: 2 }));
+        std::fs::write(&path, "not json\n").unwrap();
+        assert!(read_last_jsonl::<BaseRecord>(&path).is_err());
     }
 }
 

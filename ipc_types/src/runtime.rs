@@ -45,8 +45,9 @@ pub struct CommonArgs {
     pub prefix: String,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
-    /// Lockstep: how long to wait for one tick's inputs before going on without them.
-    #[arg(long, default_value_t = 2000)]
+    /// Lockstep: how long to wait for one tick's inputs before going on without them (at most a
+    /// day: `Instant + deadline` must not overflow).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub deadline_ms: u64,
 }
 
@@ -64,6 +65,8 @@ pub enum ShellError {
     Ipc(#[from] IpcError),
     #[error("cannot write {path}: {source}")]
     File { path: PathBuf, source: std::io::Error },
+    #[error("{0}")]
+    Arguments(String),
 }
 
 /// A started process: everything its loop needs.
@@ -88,7 +91,14 @@ pub fn validation_context(s: &Scenario) -> Result<ValidationContext, crate::vali
 impl ProcessShell {
     /// Loads the scenario and opens an iceoryx2 node named `node_name` under the run's prefix.
     pub fn start(args: &CommonArgs, node_name: &str) -> Result<Self, ShellError> {
+        Self::start_checked(args, node_name, |_| Ok(()))
+    }
+
+    /// Like [`Self::start`], but first lets `check` refuse arguments that do not fit the
+    /// scenario (e.g. a robot id outside the team), before any IPC resource exists.
+    pub fn start_checked(args: &CommonArgs, node_name: &str, check: impl FnOnce(&Scenario) -> Result<(), String>) -> Result<Self, ShellError> {
         let scenario = Scenario::load(&args.scenario)?;
+        check(&scenario).map_err(ShellError::Arguments)?;
         let config = iceoryx2_config(&args.prefix, scenario.robot_count() as u32)?;
         let names = ServiceNames::new(&args.prefix)?;
         let ctx = validation_context(&scenario)?;

@@ -217,11 +217,12 @@ pub struct EventQos {
     pub max_nodes: usize,
 }
 
-/// Nodes beyond the agents: sim, base, recorder, supervisor, tools, and restarted processes whose
-/// dead predecessors are not yet cleaned up.
-const EXTRA_NODES: usize = 8;
-/// Ports beyond one per robot on many-to-many services (restarts, recorder, tools).
-const EXTRA_PORTS: usize = 4;
+/// Nodes beyond the agents: sim, base, recorder, supervisor, the live view of `resmon run`, tools,
+/// and restarted processes whose dead predecessors are not yet cleaned up.
+const EXTRA_NODES: usize = 12;
+/// Ports beyond one per robot on many-to-many services (base station, recorder, live view,
+/// restarts, tools).
+const EXTRA_PORTS: usize = 8;
 /// Ports of a service with a single producer or consumer role (the process plus a restarted one,
 /// plus tools).
 const FEW_PORTS: usize = 4;

@@ -33,6 +33,29 @@ fn ctx() -> ValidationContext {
 struct Run {
     config: iceoryx2::config::Config,
     names: ServiceNames,
+    prefix: String,
+}
+
+/// Removes the run's files (iceoryx2 leaves its global management file behind).
+impl Drop for Run {
+    fn drop(&mut self) {
+        let Ok(file_prefix) = iceoryx2_file_prefix(&self.prefix) else { return };
+        for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+            remove_matching(std::path::Path::new(dir), &file_prefix);
+        }
+    }
+}
+
+fn remove_matching(dir: &std::path::Path, file_prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            remove_matching(&p, file_prefix);
+        } else if e.file_name().to_string_lossy().starts_with(file_prefix) {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
 
 fn new_run() -> Run {
@@ -40,6 +63,7 @@ fn new_run() -> Run {
     Run {
         config: iceoryx2_config(&prefix, ROBOTS).expect("valid config"),
         names: ServiceNames::new(&prefix).expect("valid prefix"),
+        prefix,
     }
 }
 

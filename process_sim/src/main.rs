@@ -17,8 +17,9 @@ use tracing::{error, info, warn};
 struct Args {
     #[command(flatten)]
     common: CommonArgs,
-    /// How long to wait for every agent and the base station to come up.
-    #[arg(long, default_value_t = 60)]
+    /// How long to wait for every agent and the base station to come up (at most a day:
+    /// `Instant + timeout` must not overflow).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=86_400))]
     startup_timeout_s: u64,
 }
 

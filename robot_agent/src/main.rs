@@ -30,8 +30,6 @@ struct Args {
 const HELLO_TICK: u64 = u64::MAX;
 /// Realtime mode: how long to wait for neighbours' measurements of a tick.
 const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
-/// Records are flushed every this many ticks.
-const RECORD_FLUSH_TICKS: u64 = 10;
 /// How long to wait for the next tick before checking again (the world may still be starting).
 const IDLE_WAIT: Duration = Duration::from_secs(1);
 
@@ -60,11 +58,13 @@ pub fn graph_in_force(g: &DesiredGraph) -> GraphInForce {
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    let mut shell = ProcessShell::start(&args.common, &format!("agent-{}", args.robot))?;
+    let started = Instant::now();
+    let robot = args.robot;
+    let in_team = |s: &team_model::Scenario| {
+        if (1..=s.robot_count()).contains(&robot) { Ok(()) } else { Err(format!("--robot {robot} is not in the scenario's team 1..={}", s.robot_count())) }
+    };
+    let mut shell = ProcessShell::start_checked(&args.common, &format!("agent-{robot}"), in_team)?;
     let s = shell.scenario.clone();
-    if args.robot == 0 || args.robot > s.robot_count() {
-        return Err(format!("--robot {} is not in the scenario's team 1..={}", args.robot, s.robot_count()).into());
-    }
     let me = args.robot - 1;
     let mut core = AgentCore::new(&s, me)?;
     let ctx = shell.ctx.clone();
@@ -93,6 +93,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     status.healthy_sensors = core.believed_healthy();
     status_out.send(&status)?;
     shell.signal_ready()?;
+    info!("ready {:.1} ms after start", started.elapsed().as_secs_f64() * 1e3);
 
     // Measurements shared by others, by tick (they may arrive before our own WorldTick).
     let mut shared: BTreeMap<u64, Vec<Rows>> = BTreeMap::new();
@@ -179,6 +180,25 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             report_out.send(&FaultReport { robot: me as u32, sensor: r.sensor as u32, detected_tick: r.detected_tick, report_id: r.report_id })?;
             info!("reported failure of sensor {} (first silent at tick {}), report {}", r.sensor + 1, r.detected_tick, r.report_id);
         }
+        // Recorded (to the page cache) before the command: a crash after the world moved on
+        // loses no tick of the record, and a restarted agent finds its latest estimate.
+        records.write(&AgentRecord {
+            tick: t,
+            robot: args.robot,
+            epoch: core.epoch(),
+            healthy_sensors: set_members(core.believed_healthy()).map(|k| k + 1).collect(),
+            oho: out.oho,
+            lambda_min: if out.lambda_min.is_finite() { out.lambda_min } else { 0.0 },
+            estimate: core.estimate().iter().cloned().collect(),
+            neighbours_heard: bits(out.neighbours_heard).map(|j| j + 1).collect(),
+            qp_mode: match out.mode {
+                ControlMode::Nominal => "nominal",
+                ControlMode::FcbfSlack => "fcbf_slack",
+                ControlMode::Stopped => "stopped",
+            }
+            .into(),
+        })?;
+        records.flush()?;
         command_out.send(&VelocityCommand { robot: me as u32, tick: t, v: out.v, omega: out.omega, epoch: core.epoch() })?;
         status.tick = t;
         status.epoch = core.epoch();
@@ -190,26 +210,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         status.set_estimate(core.estimate().as_slice())?;
         status.unacked_reports = core.unacked_reports() as u32;
         status_out.send(&status)?;
-        // Flushed every few ticks so a restarted agent finds a recent estimate.
-        if t % RECORD_FLUSH_TICKS == 0 {
-            records.flush()?;
-        }
-        records.write(&AgentRecord {
-            tick: t,
-            robot: args.robot,
-            epoch: core.epoch(),
-            healthy_sensors: set_members(core.believed_healthy()).map(|k| k + 1).collect(),
-            oho: out.oho,
-            lambda_min: status.lambda_min,
-            estimate: core.estimate().iter().cloned().collect(),
-            neighbours_heard: bits(out.neighbours_heard).map(|j| j + 1).collect(),
-            qp_mode: match out.mode {
-                ControlMode::Nominal => "nominal",
-                ControlMode::FcbfSlack => "fcbf_slack",
-                ControlMode::Stopped => "stopped",
-            }
-            .into(),
-        })?;
     }
     records.flush()?;
     let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), ..Default::default() };
@@ -230,11 +230,9 @@ fn restore_after_restart(core: &mut AgentCore, records: &std::path::Path, state:
             Err(e) => warn!("cannot read {}: {e}; starting fresh", state.display()),
         }
     }
-    if let Ok(list) = ipc_types::records::read_jsonl::<AgentRecord>(records) {
-        if let Some(last) = list.last() {
-            if core.restore_estimate(last.tick, &last.estimate) {
-                info!("restored the estimate of tick {}", last.tick);
-            }
+    if let Ok(Some(last)) = ipc_types::records::read_last_jsonl::<AgentRecord>(records) {
+        if core.restore_estimate(last.tick, &last.estimate) {
+            info!("restored the estimate of tick {}", last.tick);
         }
     }
 }

@@ -7,6 +7,23 @@ use nalgebra::DMatrix;
 /// separates structural zeros (≈1e-15) from genuine directions (≥1e-6 in every catalogue we ship).
 pub const RANK_TOLERANCE: f64 = 1e-9;
 
+/// Largest 1-norm [`checked_exp`] takes. nalgebra's scaling-and-squaring squares the Padé
+/// approximant about log2(‖M‖) times, and an overflowing norm makes that count u64::MAX (a
+/// hang); below this bound the count stays under 70.
+pub const MAX_EXP_NORM: f64 = 1e20;
+
+/// exp(M), or `None` when M has a non-finite entry, a 1-norm above [`MAX_EXP_NORM`], or an
+/// exponential that overflows.
+pub fn checked_exp(m: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let norm = m.column_iter().map(|c| c.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    // `!(x <= max)` also refuses NaN.
+    if !(norm <= MAX_EXP_NORM) {
+        return None;
+    }
+    let e = m.exp();
+    e.iter().all(|v| v.is_finite()).then_some(e)
+}
+
 /// Numerical rank with the crate's relative tolerance.
 pub fn numerical_rank(m: &DMatrix<f64>) -> usize {
     if m.nrows() == 0 || m.ncols() == 0 {
@@ -99,6 +116,17 @@ mod tests {
         assert_eq!(m[(1, 3)], 1.0);
         assert_eq!(m[(1, 4)], 0.5);
         assert_eq!(m[(0, 3)], 0.0);
+    }
+
+    #[test]
+    fn checked_exp_refuses_what_would_hang_or_overflow() {
+        let m = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, 0.0]);
+        let e = checked_exp(&m).unwrap();
+        assert!((e[(0, 0)] - 1f64.cos()).abs() < 1e-14 && (e[(0, 1)] - 1f64.sin()).abs() < 1e-14);
+        assert!(checked_exp(&(&m * 1e300)).is_none(), "norm beyond the bound");
+        assert!(checked_exp(&(&m * f64::NAN)).is_none());
+        assert!(checked_exp(&DMatrix::from_diagonal_element(2, 2, 1000.0)).is_none(), "e^1000 overflows");
+        assert!(checked_exp(&DMatrix::from_diagonal_element(2, 2, -1e6)).is_some(), "a large decaying exponent is fine");
     }
 
     #[test]

@@ -19,6 +19,8 @@ pub enum ProcessError {
     NonFinite(&'static str),
     #[error("the time step must be positive and finite, got {0}")]
     BadTimeStep(f64),
+    #[error("exp(A_e·dt) cannot be computed in floating point for the time step {0:?} (too long for this process)")]
+    DiscretisationOverflow(f64),
 }
 
 /// Continuous-time linear process ė = A_e e + B_e u_e (+ noise).
@@ -96,7 +98,7 @@ impl ProcessModel {
         let mut block = DMatrix::zeros(n + m, n + m);
         block.view_mut((0, 0), (n, n)).copy_from(&(&self.a * dt));
         block.view_mut((0, n), (n, m)).copy_from(&(&self.b * dt));
-        let e = block.exp();
+        let e = crate::linalg::checked_exp(&block).ok_or(ProcessError::DiscretisationOverflow(dt))?;
         Ok((e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, m)).into_owned()))
     }
 }

@@ -170,10 +170,7 @@ impl Scenario {
 
     /// Parses and validates; `origin` names the source in error messages.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| {
-            let field = e.span().map(|s| format!("line {}", 1 + text[..s.start].matches('\n').count())).unwrap_or_else(|| "toml".into());
-            ScenarioError::single(origin, &field, e.message().to_string())
-        })?;
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::single(origin, &toml_error_field(&e, text), e.message().to_string()))?;
         Self::from_file(file, origin)
     }
 
@@ -230,6 +227,24 @@ impl Scenario {
     /// Serialises the scenario back to TOML (what a run writes beside its outputs).
     pub fn to_toml(&self) -> String {
         toml::to_string(&self.file).unwrap_or_default()
+    }
+}
+
+/// Where a TOML error is: `line N (in team.time_step)`, with the key path when the deserialiser
+/// knows it (a line alone does not name the key of a multi-line array or a reordered file).
+fn toml_error_field(e: &toml::de::Error, text: &str) -> String {
+    // toml prints the key path only for an error without its input attached.
+    let mut bare = e.clone();
+    bare.set_input(None);
+    let shown = bare.to_string();
+    let keys = shown.lines().find_map(|l| l.strip_prefix("in `")?.strip_suffix('`').map(str::to_string)).filter(|k| !k.is_empty());
+    // Counted on bytes: the span need not fall on a char boundary of damaged text.
+    let line = e.span().map(|s| 1 + text.as_bytes()[..s.start.min(text.len())].iter().filter(|&&b| b == b'\n').count());
+    match (line, keys) {
+        (Some(line), Some(keys)) => format!("line {line} (in {keys})"),
+        (Some(line), None) => format!("line {line}"),
+        (None, Some(keys)) => keys,
+        (None, None) => "toml".into(),
     }
 }
 
@@ -313,12 +328,26 @@ impl Validator {
         if t.ticks == 0 {
             self.problem("team.ticks", "must be at least 1");
         }
+        // A scenario is written back as TOML (beside a run's outputs), whose integers are i64.
+        for (field, value) in [("team.ticks", t.ticks), ("team.seed", t.seed)] {
+            if value > i64::MAX as u64 {
+                self.problem(field, format!("must be at most {} (a TOML integer), got {value}", i64::MAX));
+            }
+        }
         let [x0, x1, y0, y1] = t.arena;
         if !(t.arena.iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1) {
             self.problem("team.arena", format!("must be [x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max, got {:?}", t.arena));
         }
 
         let (process, initial_state, drones) = self.process(p)?;
+        // Where an overflowing exponential may come from besides the horizon or the step.
+        let explicit_a = if p.a.is_some() { "process.a, " } else { "" };
+        if t.time_step.is_finite() && t.time_step > 0.0 {
+            // What the world and every agent do first: refuse a step whose exp(A_e·dt) overflows.
+            if let Err(e) = process.discretise(t.time_step) {
+                self.problem("team.time_step", format!("{e}; check {explicit_a}team.time_step"));
+            }
+        }
         let n = process.state_dim();
         let sensors = self.sensors(&f.sensors, n, drones)?;
         let r = sensors.len();
@@ -331,7 +360,12 @@ impl Validator {
         match TeamModel::new(process.a.clone(), sensors, t.gramian_horizon) {
             Ok(team) => Some((process, team, initial_state, drones)),
             Err(e) => {
-                self.problem("sensors", e.to_string());
+                match e {
+                    crate::team::TeamError::GramianOverflow { sensor, .. } => {
+                        self.problem(format!("sensors (sensor {sensor})"), format!("{e}; check {}sensors and team.gramian_horizon", explicit_a))
+                    }
+                    _ => self.problem("sensors", e.to_string()),
+                }
                 None
             }
         }
@@ -384,7 +418,7 @@ impl Validator {
                 self.problem("process.drones", "is required (or give an explicit `a`)");
                 return None;
             };
-            if drones < 2 || 3 * drones > MAX_STATE_DIM {
+            if !(2..=MAX_STATE_DIM / 3).contains(&drones) {
                 self.problem("process.drones", format!("must be between 2 and {}, got {drones}", MAX_STATE_DIM / 3));
                 return None;
             }

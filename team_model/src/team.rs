@@ -29,6 +29,8 @@ pub enum TeamError {
     NotSquare(usize, usize),
     #[error("sensor {0} contains a non-finite entry")]
     NonFinite(usize),
+    #[error("the Gramian of sensor {sensor} over the horizon T = {horizon:?} cannot be computed in floating point (A_e·T or the sensor's entries are too large)")]
+    GramianOverflow { sensor: usize, horizon: f64 },
 }
 
 /// The process matrix, the sensor catalogue and its Gramians, and the tabulated observability of
@@ -68,7 +70,11 @@ impl TeamModel {
                 return Err(TeamError::NonFinite(k + 1));
             }
         }
-        let gramians: Vec<_> = sensors.iter().map(|c| observability_gramian(&a, c, horizon)).collect();
+        let gramians = sensors
+            .iter()
+            .enumerate()
+            .map(|(k, c)| observability_gramian(&a, c, horizon).ok_or(TeamError::GramianOverflow { sensor: k + 1, horizon }))
+            .collect::<Result<Vec<_>, _>>()?;
         let observable_bases = sensors.iter().map(|c| observable_subspace_basis(&a, c)).collect();
         let mut model = Self { a, sensors, gramians, horizon, observable_bases, observable: None };
         if model.sensor_count() <= MAX_TABULATED_SENSOR_TYPES {

@@ -2,9 +2,9 @@
 //! test isolates itself under a unique service prefix and cleans up every process it starts
 //! (and the run's shared-memory files), also when it fails.
 
-use std::os::unix::process::CommandExt;
+use deploy::procs::RunChild;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
@@ -31,64 +31,26 @@ pub fn unique_prefix(tag: &str) -> String {
 
 pub use deploy::procs::{pid_alive, run_files};
 
-/// A `resmon` child in its own process group; dropping it kills the group and removes the
-/// run's shared-memory files, so a failing test leaves nothing behind.
-pub struct ResmonRun {
-    child: Option<Child>,
-    pub prefix: String,
-    pub out: PathBuf,
-}
+/// A `resmon run` child (see [`deploy::procs::RunChild`]): dropping it kills its process group
+/// and removes the run's shared-memory files, so a failing test leaves nothing behind.
+pub struct ResmonRun(RunChild);
 
 impl ResmonRun {
-    /// Starts `resmon run <args> --out OUT --prefix PREFIX --quiet`.
+    /// Starts `resmon run <args> --out OUT --prefix PREFIX --quiet` under a unique prefix.
     pub fn start(out: &Path, args: &[&str]) -> Self {
-        let prefix = unique_prefix("r");
-        let mut cmd = Command::new(binary("resmon"));
-        cmd.arg("run").args(args).arg("--out").arg(out).arg("--prefix").arg(&prefix).arg("--quiet");
-        cmd.env("OPENBLAS_NUM_THREADS", "1").stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
-        let child = cmd.spawn().expect("resmon starts");
-        Self { child: Some(child), prefix, out: out.to_path_buf() }
-    }
-
-    pub fn pid(&self) -> u32 {
-        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+        Self(RunChild::start(&binary("resmon"), out, &unique_prefix("r"), args, &[]).expect("resmon starts"))
     }
 
     /// Waits for the run to end (killing it after `timeout`); returns status, stdout, stderr.
     pub fn wait(&mut self, timeout: Duration) -> (ExitStatus, String, String) {
-        let mut child = self.child.take().expect("running");
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Ok(Some(_)) = child.try_wait() {
-                break;
-            }
-            if Instant::now() >= deadline {
-                kill_group(child.id());
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let out = child.wait_with_output().expect("resmon output");
-        (out.status, String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+        self.0.wait(timeout).expect("resmon output")
     }
 }
 
-fn kill_group(pid: u32) {
-    // SAFETY: plain syscall; a negative pid addresses the process group the child leads.
-    unsafe {
-        libc::kill(-(pid as i32), libc::SIGKILL);
-    }
-}
-
-impl Drop for ResmonRun {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.child.take() {
-            kill_group(child.id());
-            let _ = child.wait();
-        }
-        for f in run_files(&self.prefix) {
-            let _ = std::fs::remove_file(f);
-        }
+impl std::ops::Deref for ResmonRun {
+    type Target = RunChild;
+    fn deref(&self) -> &RunChild {
+        &self.0
     }
 }
 

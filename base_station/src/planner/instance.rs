@@ -131,7 +131,7 @@ impl Instance {
         let model = TeamModel::new(to_dmatrix(&a), sensors, horizon).map_err(|e| {
             let field = match e {
                 TeamError::NotSquare(..) => "a".to_string(),
-                TeamError::BadHorizon(_) => "horizon".to_string(),
+                TeamError::BadHorizon(_) | TeamError::GramianOverflow { .. } => "horizon".to_string(),
                 TeamError::SensorColumns { sensor, .. } | TeamError::EmptySensor(sensor) | TeamError::NonFinite(sensor) => format!("sensors[{sensor}]"),
                 TeamError::SensorCount(_) => "sensors".to_string(),
             };

@@ -46,8 +46,12 @@ pub fn read_timeseries(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
 }
 
-/// The summary without its wall-clock fields (`decision_ms`), for comparing runs.
+/// The summary without its fields that depend on the machine's load (`decision_ms`,
+/// `recorder_dropped`), for comparing runs.
 pub fn without_timings(mut v: Value) -> Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("recorder_dropped");
+    }
     if let Some(faults) = v["faults"].as_array_mut() {
         for f in faults {
             if let Some(o) = f.as_object_mut() {

@@ -1,0 +1,24 @@
+//! The recorder of a resmon run: a process of the run's process set that subscribes to every
+//! topic like any other process (validating each message, dropping and counting invalid ones)
+//! and writes them all to `RUN_DIR/run.mcap` — one MCAP channel per topic, JSON messages with a
+//! JSON Schema, log and publish time = simulated time (tick × dt) — so the run opens in Foxglove
+//! Studio and `resmon replay` can rebuild its summary and time series elsewhere.
+//!
+//! It is only a subscriber and never holds up the lockstep barrier: the world waits for agents
+//! and the base station, not for it. A receiving thread copies each message into a bounded queue
+//! and a lower-priority thread encodes and writes; when the queue is full, or the iceoryx2 queue
+//! of a publisher overflowed (a gap in the world's tick sequence), messages are dropped and
+//! counted in `RUN_DIR/data/recorder.stats.json`.
+//!
+//! Layout: [`json`] (the JSON form of each wire message), [`schema`] (topics and JSON Schemas),
+//! [`recording`] (the MCAP writer, attachment and metadata names), [`gaps`] (lost samples).
+
+pub mod gaps;
+pub mod json;
+pub mod recording;
+pub mod schema;
+
+pub use recording::{
+    Captured, Payload, RECORDER_METADATA, RECORDING_FILE, RUN_METADATA, RecordingError,
+    RecordingWriter, SCENARIO_ATTACHMENT, STATS_METADATA,
+};
