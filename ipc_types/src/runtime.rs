@@ -188,7 +188,9 @@ pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready:
         let result = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, (deadline - now).min(WAIT_SLICE))
             .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "wait", source: Box::new(e) })?;
-        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+        // `Interrupt` is an EINTR, which Linux also returns from epoll_wait after a SIGSTOP /
+        // SIGCONT pair (signal(7)): a paused process goes on; only SIGTERM/SIGINT end the wait.
+        if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(WaitEnd::Terminate);
         }
     }
