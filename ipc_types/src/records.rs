@@ -106,7 +106,16 @@ pub fn own_resource_usage() -> (f64, u64) {
         return (0.0, 0);
     }
     let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
-    (ms(u.ru_utime) + ms(u.ru_stime), u.ru_maxrss.max(0) as u64)
+    // Linux carries ru_maxrss over execve from the pre-exec image (a child of a large
+    // supervisor would report the supervisor's size); VmHWM belongs to this image only.
+    let peak_kib = peak_resident_kib().unwrap_or(u.ru_maxrss.max(0) as u64);
+    (ms(u.ru_utime) + ms(u.ru_stime), peak_kib)
+}
+
+/// `VmHWM` of /proc/self/status: this process image's peak resident memory, KiB.
+fn peak_resident_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -234,6 +243,10 @@ mod tests {
         assert_eq!(l.per_second, 50.0);
         let (cpu, rss) = own_resource_usage();
         assert!(cpu > 0.0 && rss > 0);
+        // VmHWM is at least the current resident set (VmRSS).
+        let status = std::fs::read_to_string("/proc/self/status").unwrap();
+        let vm_rss: u64 = status.lines().find_map(|l| l.strip_prefix("VmRSS:")).unwrap().trim().trim_end_matches("kB").trim().parse().unwrap();
+        assert!(peak_resident_kib().unwrap() >= vm_rss);
     }
 
     #[test]

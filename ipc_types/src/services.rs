@@ -226,6 +226,8 @@ const EXTRA_PORTS: usize = 8;
 /// Ports of a service with a single producer or consumer role (the process plus a restarted one,
 /// plus tools).
 const FEW_PORTS: usize = 4;
+/// Subscribers of `AgentStatus`: world and base station (each possibly restarted) and tools.
+const STATUS_READERS: usize = FEW_PORTS + 4;
 /// Ticks queued per connection. iceoryx2 keeps one queue per publisher→subscriber connection
 /// (`port/details/receiver.rs`: one ZeroCopyConnection per sender), so a lockstep tick from every
 /// robot fits in any depth ≥ 1; the depth buys tolerance for a slow reader.
@@ -246,7 +248,10 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         Channel::AgentCommand => (many, many, 0, TICK_BACKLOG),
         // ... and each neighbour's latest measurement, which it needs for that tick.
         Channel::AgentMeasurement => (many, many, 1, TICK_BACKLOG),
-        Channel::AgentStatus => (many, many, 0, TICK_BACKLOG),
+        // Read by the world, the base station and tools (recorder, live view, chaos monitor),
+        // never by agents: sized for those, since every agent's publisher reserves memory for
+        // each possible subscriber.
+        Channel::AgentStatus => (many, STATUS_READERS, 0, TICK_BACKLOG),
         Channel::FaultReport => (many, many, 0, FAULT_BACKLOG),
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
         // A (re)starting process gets the graph in force at once.

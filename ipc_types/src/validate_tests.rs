@@ -660,9 +660,11 @@ fn qos_fits_the_team() {
             (q.max_publishers, q.max_subscribers)
         );
     }
+    // Every agent may publish its status; only the world, the base station and tools read it.
+    let status = pubsub_qos(Channel::AgentStatus, n);
+    assert!(status.max_publishers >= n as usize + 4 && status.max_subscribers >= 6);
     for c in [
         Channel::AgentMeasurement,
-        Channel::AgentStatus,
         Channel::AgentCommand,
         Channel::FaultReport,
     ] {

@@ -394,9 +394,15 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
         .collect::<Result<Vec<f64>, _>>()?;
     out.push(piece(n, "world sense + step", "per tick", &samples[warmup_of(iterations)..])?);
 
-    let (tick_fanout, share_fanout) = time_fanouts(s, &tick, iterations)?;
-    out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
-    out.push(piece(n, "measurement fan-out (N → N)", "per tick", &share_fanout)?);
+    // One process holding all N² connections (a run spreads them over N processes) can hit
+    // iceoryx2's per-process connection limits at large N: then only this piece is missing.
+    match time_fanouts(s, &tick, iterations) {
+        Ok((tick_fanout, share_fanout)) => {
+            out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
+            out.push(piece(n, "measurement fan-out (N → N)", "per tick", &share_fanout)?);
+        }
+        Err(e) => eprintln!("warning: N = {n}: the in-process fan-out pieces were not measured: {e}"),
+    }
 
     // Kalman predict + update with the rows of the robot and its neighbours, as in finish_tick.
     let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
