@@ -126,6 +126,18 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     }
     assert_eq!(common::without_timings(replayed), common::without_timings(run_summary));
     assert_eq!(std::fs::read(b.join("timeseries.csv")).unwrap(), std::fs::read(a.join("timeseries.csv")).unwrap(), "timeseries.csv differs");
+    // ... and the same figures, pixel for pixel.
+    let figures = |dir: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("figures")).unwrap().flatten().map(|e| (e.file_name().to_string_lossy().into_owned(), std::fs::read(e.path()).unwrap())).collect();
+        v.sort();
+        v
+    };
+    let (run_figures, replayed_figures) = (figures(&a), figures(&b));
+    assert!(run_figures.len() >= 3, "the run wrote its figures");
+    assert_eq!(run_figures.iter().map(|f| &f.0).collect::<Vec<_>>(), replayed_figures.iter().map(|f| &f.0).collect::<Vec<_>>());
+    for ((name, x), (_, y)) in run_figures.iter().zip(&replayed_figures) {
+        assert!(x == y, "figure {name} differs between the run and its replay");
+    }
     assert!(run_files(&run.prefix).is_empty());
 }
 
