@@ -384,16 +384,10 @@ pub fn replay(recording: &Path, out: &Path) -> Result<(Recording, Summary), Repl
 pub fn run(args: &ReplayArgs) -> Result<String, ReplayError> {
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&args.recording));
     let (rec, s) = replay(&args.recording, &out)?;
-    let reconf = s.faults.iter().filter(|f| f.verdict == "reconfigured").count();
-    let assembled = s.faults.iter().filter(|f| f.assembled_tick.is_some()).count();
     let mut line = format!(
-        "resmon replay: {} messages, {} ticks, {} faults ({} reconfigured, {} assembled), team OHO at the end: {}, {} dropped messages; outputs in {}",
+        "resmon replay: {} messages, {}, {} dropped messages; outputs in {}",
         rec.message_count(),
-        s.ticks,
-        s.faults.len(),
-        reconf,
-        assembled,
-        if s.final_team_oho { "yes" } else { "no" },
+        crate::cmd_run::outcome(&s),
         s.dropped_messages,
         out.display()
     );

@@ -172,18 +172,20 @@ fn check_report(report: &SupervisorReport) -> Result<(), RunError> {
 
 /// The one line `resmon run` ends with.
 pub fn final_line(s: &Summary, run_dir: &Path) -> String {
+    format!("resmon run: {}, {} deadline misses, {} invalid messages; outputs in {}", outcome(s), s.deadline_misses, s.invalid_messages, run_dir.display())
+}
+
+/// What a run came to, in words: ticks, faults and their verdicts, OHO at the end.
+pub fn outcome(s: &Summary) -> String {
     let reconf = s.faults.iter().filter(|f| f.verdict == "reconfigured").count();
     let assembled = s.faults.iter().filter(|f| f.assembled_tick.is_some()).count();
     format!(
-        "resmon run: {} ticks, {} faults ({} reconfigured, {} assembled), team OHO at the end: {}, {} deadline misses, {} invalid messages; outputs in {}",
+        "{} ticks, {} faults ({} reconfigured, {} assembled), team OHO at the end: {}",
         s.ticks,
         s.faults.len(),
         reconf,
         assembled,
-        if s.final_team_oho { "yes" } else { "no" },
-        s.deadline_misses,
-        s.invalid_messages,
-        run_dir.display()
+        if s.final_team_oho { "yes" } else { "no" }
     )
 }
 
