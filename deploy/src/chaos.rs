@@ -525,7 +525,6 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
     let mut kills_done = 0u32;
     let mut stopped: Option<(Instant, Vec<i32>)> = None;
     let mut awaiting: Vec<Awaiting> = Vec::new();
-    let mut last_kill_tick = None;
     while !state.finished && !child.has_exited() && Instant::now() < deadline {
         let seen = monitor.poll(&mut state);
         if let Trigger::AfterReport { robot, sensor, .. } = plan.trigger {
@@ -577,13 +576,12 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
             }
             kills_done += 1;
             outcome.kill_ticks.push(state.tick.unwrap_or(0));
-            last_kill_tick = state.tick;
             // The last kill of `agent-until-lost` exhausts the budget: no restart follows.
             if !(plan.kind == KillKind::AgentUntilLost && kills_done == plan.kills) {
                 awaiting.extend(victims.into_iter().map(|(robot, old_pids)| Awaiting { robot, old_pids, restarted_at: None }));
             }
         }
-        if fire && plan.kind == KillKind::AgentStop && stopped.is_none() && kills_done == 0 {
+        if fire && plan.kind == KillKind::AgentStop && outcome.kill_ticks.is_empty() {
             let pids = agent_pids(prefix, plan.targets[0]);
             if pids.is_empty() {
                 return Err(format!("no process of agent-{} to stop", plan.targets[0]));
@@ -593,7 +591,6 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
             }
             outcome.kill_ticks.push(state.tick.unwrap_or(0));
             stopped = Some((Instant::now(), pids));
-            kills_done = u32::MAX; // stop once
         }
         if let Some((at, pids)) = &stopped {
             if at.elapsed() >= plan.stop_for {
@@ -610,9 +607,8 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
             send_signal(p, libc::SIGCONT);
         }
     }
-    let _ = last_kill_tick;
-    let expected = if plan.kind == KillKind::AgentStop { 1 } else { plan.kills };
-    if kills_done.min(expected) < expected || (plan.kind == KillKind::AgentStop && outcome.kill_ticks.is_empty()) {
+    let expected = if plan.kind == KillKind::AgentStop { 1 } else { plan.kills as usize };
+    if outcome.kill_ticks.len() < expected {
         return Err(format!("the run ended before the plan was carried out ({} of {expected} kills)", outcome.kill_ticks.len()));
     }
     if !awaiting.is_empty() {
