@@ -34,6 +34,10 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // The command's own iceoryx2 nodes (live view, chaos monitor, benchmarks) report problems
+    // through their results; iceoryx2's warnings (e.g. "no config file loaded") are noise here.
+    // IOX2_LOG_LEVEL overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     let result: Result<String, Box<dyn std::error::Error>> = match &cli.command {
         Command::Model(args) => cmd_model::run(args).map_err(Into::into),
