@@ -63,74 +63,11 @@ fn config(cases: u32) -> ProptestConfig {
 // ---------------------------------------------------------------------------------------------
 // Paths into a TOML document
 
-#[derive(Debug, Clone, PartialEq)]
-enum Seg {
-    Key(String),
-    Index(usize),
-}
+#[path = "support/toml_paths.rs"]
+mod toml_paths;
+use toml_paths::{all_paths, get_mut, remove, Seg};
 
 type Path = Vec<Seg>;
-
-/// Every node of the document (tables, arrays, leaves), as paths from the root.
-fn all_paths(table: &Table) -> Vec<Path> {
-    fn walk(v: &Value, here: &mut Path, out: &mut Vec<Path>) {
-        out.push(here.clone());
-        match v {
-            Value::Table(t) => {
-                for (k, child) in t {
-                    here.push(Seg::Key(k.clone()));
-                    walk(child, here, out);
-                    here.pop();
-                }
-            }
-            Value::Array(a) => {
-                for (i, child) in a.iter().enumerate() {
-                    here.push(Seg::Index(i));
-                    walk(child, here, out);
-                    here.pop();
-                }
-            }
-            _ => {}
-        }
-    }
-    let mut out = Vec::new();
-    for (k, v) in table {
-        walk(v, &mut vec![Seg::Key(k.clone())], &mut out);
-    }
-    out
-}
-
-fn get_mut<'a>(table: &'a mut Table, path: &[Seg]) -> Option<&'a mut Value> {
-    let (Seg::Key(first), rest) = path.split_first()? else { return None };
-    let mut v = table.get_mut(first)?;
-    for seg in rest {
-        v = match (seg, v) {
-            (Seg::Key(k), Value::Table(t)) => t.get_mut(k)?,
-            (Seg::Index(i), Value::Array(a)) => a.get_mut(*i)?,
-            _ => return None,
-        };
-    }
-    Some(v)
-}
-
-fn remove(table: &mut Table, path: &[Seg]) {
-    let Some((last, parent)) = path.split_last() else { return };
-    match (last, parent.is_empty()) {
-        (Seg::Key(k), true) => {
-            table.remove(k);
-        }
-        (last, false) => match (last, get_mut(table, parent)) {
-            (Seg::Key(k), Some(Value::Table(t))) => {
-                t.remove(k);
-            }
-            (Seg::Index(i), Some(Value::Array(a))) if *i < a.len() => {
-                a.remove(*i);
-            }
-            _ => {}
-        },
-        _ => {}
-    }
-}
 
 /// The names an error about `path` may use: the dotted key path of a `[section]` value
 /// (`team.time_step`, `sensors.h`), or the key itself inside `[[robot]]`/`[[failure]]` entries
