@@ -11,7 +11,7 @@ use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShel
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
 #[derive(Debug, Parser)]
 #[command(name = "base_station", about = "The resmon base station: fault handling, OHO checks, reconfiguration planning")]
@@ -35,13 +35,7 @@ const IDLE_WAIT: Duration = Duration::from_secs(1);
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            error!("base_station: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    ipc_types::runtime::exit_code("base_station", run(&args))
 }
 
 fn bits_u32(mask: u128) -> Vec<u32> {

@@ -196,6 +196,17 @@ pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready:
     }
 }
 
+/// A process's exit code from the result of its run: failures are logged, naming `who`.
+pub fn exit_code<E: std::fmt::Display>(who: &str, result: Result<(), E>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{who}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Logs to stderr (the supervisor files it under RUN_DIR/logs/), level from RUST_LOG (default info).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));

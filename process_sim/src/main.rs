@@ -10,7 +10,7 @@ use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, World
 use process_sim::world::World;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
 #[derive(Debug, Parser)]
 #[command(name = "process_sim", about = "The resmon world: quadrotor swarm, robot bodies, simulated sensors")]
@@ -29,13 +29,7 @@ const HELLO_TICK: u64 = u64::MAX;
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            error!("process_sim: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    ipc_types::runtime::exit_code("process_sim", run(&args))
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {

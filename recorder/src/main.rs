@@ -46,13 +46,7 @@ type FileWriter = RecordingWriter<BufWriter<File>>;
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            error!("recorder: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    ipc_types::runtime::exit_code("recorder", run(&args))
 }
 
 /// Everything the receiving side counts.

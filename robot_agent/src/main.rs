@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use team_model::graph::bits;
 use team_model::sensors::set_members;
 use team_model::Graph;
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
 #[derive(Debug, Parser)]
 #[command(name = "robot_agent", about = "One resmon robot: sensor sharing, Kalman filter, FCBF controller, fault reports")]
@@ -36,13 +36,7 @@ const IDLE_WAIT: Duration = Duration::from_secs(1);
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            error!("robot_agent {}: {e}", args.robot);
-            ExitCode::FAILURE
-        }
-    }
+    ipc_types::runtime::exit_code(&format!("robot_agent {}", args.robot), run(&args))
 }
 
 /// The graph a `DesiredGraph` message describes.
