@@ -134,21 +134,13 @@ impl KalmanFilter {
         check_finite("measurements z", z.as_slice())?;
 
         let r = meas_std * meas_std;
-        let pct = &self.p * rows.transpose();
-        let mut s = rows * &pct;
-        for i in 0..k {
-            s[(i, i)] += r;
-        }
-        let s_chol = symmetrised(s)
-            .cholesky()
-            .ok_or(EstimatorError::SingularInnovation)?;
-        // K = P Cᵀ S⁻¹, computed as (S⁻¹ C P)ᵀ since S and P are symmetric.
-        let gain = s_chol.solve(&pct.transpose()).transpose();
-        let innovation = z - rows * &self.x;
-        let x_new = &self.x + &gain * innovation;
-
-        let i_kc = DMatrix::<f64>::identity(n, n) - &gain * rows;
-        let p_new = &i_kc * &self.p * i_kc.transpose() + (&gain * gain.transpose()) * r;
+        // With more rows than states (a robot fusing its neighbours: 60 rows for 15 states in
+        // the paper) the information form is several times cheaper: it factors n×n matrices
+        // instead of the k×k innovation covariance. It needs P positive definite.
+        let (x_new, p_new) = match (k > n).then(|| information_update(&self.x, &self.p, rows, z, r)).flatten() {
+            Some(updated) => updated,
+            None => joseph_update(&self.x, &self.p, rows, z, r)?,
+        };
         if x_new.iter().chain(p_new.iter()).any(|v| !v.is_finite()) {
             return Err(EstimatorError::SingularInnovation);
         }
@@ -156,6 +148,49 @@ impl KalmanFilter {
         self.p = symmetrised(p_new);
         Ok(())
     }
+}
+
+/// The Joseph-form update with noise covariance `r I`: `K = P Cᵀ S⁻¹`,
+/// `P⁺ = (I - K C) P (I - K C)ᵀ + r K Kᵀ`; factors the k×k `S = C P Cᵀ + r I`.
+fn joseph_update(
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+    rows: &DMatrix<f64>,
+    z: &DVector<f64>,
+    r: f64,
+) -> Result<(DVector<f64>, DMatrix<f64>), EstimatorError> {
+    let n = p.nrows();
+    let pct = p * rows.transpose();
+    let mut s = rows * &pct;
+    for i in 0..rows.nrows() {
+        s[(i, i)] += r;
+    }
+    let s_chol = symmetrised(s)
+        .cholesky()
+        .ok_or(EstimatorError::SingularInnovation)?;
+    // K = P Cᵀ S⁻¹, computed as (S⁻¹ C P)ᵀ since S and P are symmetric.
+    let gain = s_chol.solve(&pct.transpose()).transpose();
+    let innovation = z - rows * x;
+    let x_new = x + &gain * innovation;
+    let i_kc = DMatrix::<f64>::identity(n, n) - &gain * rows;
+    let p_new = &i_kc * p * i_kc.transpose() + (&gain * gain.transpose()) * r;
+    Ok((x_new, p_new))
+}
+
+/// The information-form update with noise covariance `r I`: `P⁺ = (P⁻¹ + CᵀC / r)⁻¹`,
+/// `x⁺ = x + P⁺ Cᵀ (z - C x) / r`; factors only n×n matrices. `None` when P or the
+/// information matrix is not numerically positive definite.
+fn information_update(
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+    rows: &DMatrix<f64>,
+    z: &DVector<f64>,
+    r: f64,
+) -> Option<(DVector<f64>, DMatrix<f64>)> {
+    let information = p.clone().cholesky()?.inverse() + rows.tr_mul(rows) / r;
+    let p_new = symmetrised(information).cholesky()?.inverse();
+    let x_new = x + &p_new * (rows.tr_mul(&(z - rows * x)) / r);
+    Some((x_new, p_new))
 }
 
 fn symmetrised(m: DMatrix<f64>) -> DMatrix<f64> {
@@ -284,6 +319,42 @@ mod tests {
     fn chi_square_quantile(dof: f64, z: f64) -> f64 {
         let c = 2.0 / (9.0 * dof);
         dof * (1.0 - c + z * c.sqrt()).powi(3)
+    }
+
+    #[test]
+    fn information_and_joseph_forms_agree_with_fewer_and_more_rows_than_states() {
+        // The filter picks the information form when k > n: both forms must give the same
+        // posterior (relative 1e-9), for k below, at and above n.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (n, k) in [(15, 5), (15, 15), (15, 60), (15, 120), (4, 9)] {
+            let p = random_spd(&mut rng, n);
+            let x = gaussian_vector(&mut rng, n, 1.0);
+            let rows = DMatrix::from_fn(k, n, |_, _| rng.sample::<f64, _>(StandardNormal));
+            let z = gaussian_vector(&mut rng, k, 1.0);
+            let r = 0.05f64.powi(2);
+            let (xj, pj) = joseph_update(&x, &p, &rows, &z, r).expect("joseph");
+            let (xi, pi) = information_update(&x, &p, &rows, &z, r).expect("information");
+            let dx = (&xj - &xi).norm() / xj.norm();
+            assert!(dx < 1e-9, "n={n} k={k}: x differs by {dx:e}");
+            let dp = relative_difference(&pi, &pj);
+            assert!(dp < 1e-9, "n={n} k={k}: P differs by {dp:e}");
+        }
+    }
+
+    #[test]
+    fn singular_prior_falls_back_to_the_joseph_form() {
+        // A rank-deficient P has no information matrix; with k > n the filter must still update.
+        let n = 3;
+        let mut p = DMatrix::zeros(n, n);
+        p[(0, 0)] = 1.0;
+        p[(1, 1)] = 2.0;
+        let rows = DMatrix::from_row_slice(4, n, &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        let z = DVector::from_row_slice(&[1.0, 2.0, 3.0, 0.5]);
+        assert!(information_update(&DVector::zeros(n), &p, &rows, &z, 0.01).is_none());
+        let mut kf = KalmanFilter::new(DMatrix::identity(n, n), DMatrix::zeros(n, 0), DMatrix::zeros(n, n), DVector::zeros(n), p.clone()).expect("filter");
+        kf.update(&rows, &z, 0.1).expect("update");
+        let (xj, _) = joseph_update(&DVector::zeros(n), &p, &rows, &z, 0.01).expect("joseph");
+        assert!((kf.state() - xj).norm() < 1e-12);
     }
 
     #[test]
