@@ -7,7 +7,7 @@ use base_station::station::{Fault, StationCore};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -59,9 +59,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let statuses_in = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let reports_in = Inbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let _g1 = waitset.attach_notification(ticks_in.listener())?;
-    let _g2 = waitset.attach_notification(statuses_in.listener())?;
-    let _g3 = waitset.attach_notification(reports_in.listener())?;
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in, &reports_in])?;
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let mut records = JsonlWriter::append(&records_path)?;
     let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {
@@ -94,7 +92,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut last_seen = vec![Instant::now(); n];
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
-        let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
+        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
             // Late subscribers (a restarted agent) get the last graph from the history.
             let _ = graph_out.update_connections();
             ticks_in.drain(&ctx, |t| {
@@ -127,7 +125,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
-            let end = wait_until(&waitset, Instant::now() + shell.deadline(), || {
+            let end = waiter.wait_until(Instant::now() + shell.deadline(), || {
                 statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
                 answered & everyone & alive == everyone & alive
             })?;

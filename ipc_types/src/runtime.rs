@@ -7,7 +7,8 @@ use crate::transport::{create_node, IpcError};
 use crate::validate::ValidationContext;
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use team_model::Scenario;
@@ -173,25 +174,105 @@ pub enum WaitEnd {
 /// `ready` does, so a waiting process must look up now and then even when nothing arrives.
 pub const WAIT_SLICE: Duration = Duration::from_millis(25);
 
-/// Blocks on `waitset` until `ready()` holds, `deadline` passes or a termination signal arrives.
-/// `ready` is called first, after every wake-up and at least every `WAIT_SLICE`; it should drain
-/// the inboxes it looks at.
-pub fn wait_until(waitset: &WaitSet<ipc::Service>, deadline: Instant, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
-    loop {
-        if ready() {
-            return Ok(WaitEnd::Ready);
+/// Something a [`Waiter`] watches: a listener whose wake-ups it consumes when the WaitSet
+/// reports them. Implemented by [`crate::Inbox`] and by a bare iceoryx2 `Listener`.
+pub trait WakeupSource {
+    /// The listener to attach.
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Consumes the listener's pending wake-ups (called only when the WaitSet reported it).
+    fn consume_wakeups(&self);
+}
+
+impl WakeupSource for Listener<ipc::Service> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self
+    }
+
+    fn consume_wakeups(&self) {
+        // A failed try_wait leaves the wake-up pending: the WaitSet reports it again.
+        let _ = self.try_wait(|_| {});
+    }
+}
+
+/// A WaitSet with the sources attached to it: waits, and consumes the wake-ups of exactly the
+/// sources that fired. (Consuming every source's wake-ups after every wake-up cost two syscalls
+/// per source, which made most of an agent's CPU time in a lockstep tick.)
+///
+/// It also sweeps every source now and then: iceoryx2 0.10's event state machine can lose a
+/// wake-up for good. A notifier marks the listener PENDING, sends its datagram and then marks it
+/// NOTIFIED; if the listener's `try_wait` reset the state and emptied the socket in between, the
+/// state stays NOTIFIED with no datagram, the WaitSet never fires again, and every later notifier
+/// sees NOTIFIED and sends nothing, until the listener's next `try_wait`. So a wait that timed
+/// out sweeps all sources, with timeouts growing from [`SWEEP_SLICE_MIN`] to [`WAIT_SLICE`]
+/// after activity: a stuck source costs about a millisecond, and an idle process wakes rarely.
+pub struct Waiter<'a> {
+    waitset: &'a WaitSet<ipc::Service>,
+    attached: Vec<(WaitSetGuard<'a, 'a, ipc::Service>, &'a dyn WakeupSource)>,
+}
+
+/// The first timeout of a wait (and after each event), after which all sources are swept.
+pub const SWEEP_SLICE_MIN: Duration = Duration::from_millis(1);
+
+impl<'a> Waiter<'a> {
+    /// Attaches every source's listener to `waitset`.
+    pub fn new(waitset: &'a WaitSet<ipc::Service>, sources: &[&'a dyn WakeupSource]) -> Result<Self, IpcError> {
+        let attached = sources
+            .iter()
+            .map(|&source| {
+                let guard = waitset
+                    .attach_notification(source.listener())
+                    .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "attach listener", source: Box::new(e) })?;
+                Ok((guard, source))
+            })
+            .collect::<Result<_, IpcError>>()?;
+        Ok(Self { waitset, attached })
+    }
+
+    /// Consumes the wake-ups of every source (see the type's documentation).
+    fn sweep(&self) {
+        for (_, source) in &self.attached {
+            source.consume_wakeups();
         }
-        let now = Instant::now();
-        if now >= deadline {
-            return Ok(WaitEnd::Deadline);
-        }
-        let result = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, (deadline - now).min(WAIT_SLICE))
-            .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "wait", source: Box::new(e) })?;
-        // `Interrupt` is an EINTR, which Linux also returns from epoll_wait after a SIGSTOP /
-        // SIGCONT pair (signal(7)): a paused process goes on; only SIGTERM/SIGINT end the wait.
-        if matches!(result, WaitSetRunResult::TerminationRequest) {
-            return Ok(WaitEnd::Terminate);
+    }
+
+    /// Blocks until `ready()` holds, `deadline` passes or a termination signal arrives.
+    /// `ready` is called first, after every wake-up and at least every `WAIT_SLICE`; it should
+    /// drain the inboxes it looks at.
+    pub fn wait_until(&self, deadline: Instant, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
+        let mut slice = SWEEP_SLICE_MIN;
+        let mut last_sweep = Instant::now();
+        loop {
+            if ready() {
+                return Ok(WaitEnd::Ready);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(WaitEnd::Deadline);
+            }
+            let mut fired = false;
+            let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+                if let Some((_, source)) = self.attached.iter().find(|(guard, _)| id.has_event_from(guard)) {
+                    source.consume_wakeups();
+                    fired = true;
+                }
+                CallbackProgression::Continue
+            };
+            let result = self
+                .waitset
+                .wait_and_process_once_with_timeout(on_event, (deadline - now).min(slice))
+                .map_err(|e| IpcError::Service { service: "waitset".into(), operation: "wait", source: Box::new(e) })?;
+            // `Interrupt` is an EINTR, which Linux also returns from epoll_wait after a SIGSTOP /
+            // SIGCONT pair (signal(7)): a paused process goes on; only SIGTERM/SIGINT end the wait.
+            if matches!(result, WaitSetRunResult::TerminationRequest) {
+                return Ok(WaitEnd::Terminate);
+            }
+            // A source that never fires again cannot be starved by busy others: sweep at least
+            // every WAIT_SLICE.
+            if !fired || last_sweep.elapsed() >= WAIT_SLICE {
+                self.sweep();
+                last_sweep = Instant::now();
+            }
+            slice = if fired { SWEEP_SLICE_MIN } else { (slice * 2).min(WAIT_SLICE) };
         }
     }
 }

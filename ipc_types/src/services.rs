@@ -215,7 +215,15 @@ pub struct EventQos {
     pub max_listeners: usize,
     /// Nodes (processes) that may open the service.
     pub max_nodes: usize,
+    /// Largest event id a notifier may send.
+    pub event_id_max_value: usize,
 }
+
+/// Every notification of the runtime carries the default event id 0 ("samples are waiting").
+/// The listener's state is one counter per possible id and every wake-up drain swaps all of
+/// them: with iceoryx2's default of 255 that was 256 atomic swaps per drain, most of an agent's
+/// CPU time in a lockstep tick (profiled with perf).
+pub const EVENT_ID_MAX_VALUE: usize = 0;
 
 /// Nodes beyond the agents: sim, base, recorder, supervisor, the live view of `resmon run`, tools,
 /// and restarted processes whose dead predecessors are not yet cleaned up.
@@ -276,6 +284,7 @@ pub fn event_qos(channel: Channel, robot_count: u32) -> EventQos {
         max_notifiers: q.max_publishers,
         max_listeners: q.max_subscribers,
         max_nodes: q.max_nodes,
+        event_id_max_value: EVENT_ID_MAX_VALUE,
     }
 }
 

@@ -211,6 +211,7 @@ pub fn open_event(
         .max_notifiers(qos.max_notifiers)
         .max_listeners(qos.max_listeners)
         .max_nodes(qos.max_nodes)
+        .event_id_max_value(qos.event_id_max_value)
         .open_or_create()
         .map_err(|e| {
             use EventOpenError as O;
@@ -219,7 +220,8 @@ pub fn open_event(
                 EventOpenOrCreateError::EventOpenError(
                     o @ (O::DoesNotSupportRequestedAmountOfNotifiers
                     | O::DoesNotSupportRequestedAmountOfListeners
-                    | O::DoesNotSupportRequestedAmountOfNodes),
+                    | O::DoesNotSupportRequestedAmountOfNodes
+                    | O::DoesNotSupportRequestedMaxEventId),
                 ) => IpcError::IncompatibleQos {
                     service,
                     detail: format!("{o:?}"),
@@ -233,6 +235,16 @@ pub fn open_event(
                 other => IpcError::service(name, "open_or_create event")(other),
             }
         })
+}
+
+/// The listener name of robot index `robot` (see [`Inbox::create_for_robot`]).
+pub fn robot_listener_name(robot: usize) -> String {
+    format!("robot-{robot}")
+}
+
+/// The robot index a listener name stands for, if it is a robot's.
+fn robot_of_listener(name: &str) -> Option<usize> {
+    name.strip_prefix("robot-")?.parse().ok()
 }
 
 /// Sending side of a channel: validates, publishes and wakes the listeners.
@@ -293,6 +305,33 @@ impl<T: Message> Outbox<T> {
     /// Validates `msg`, publishes a copy and notifies the listeners. Returns the number of
     /// subscribers the sample reached.
     pub fn send(&mut self, msg: &T) -> Result<usize, IpcError> {
+        let reached = self.publish(msg)?;
+        self.notify()?;
+        Ok(reached)
+    }
+
+    /// Like [`Self::send`], but wakes only the robots in `robots` (bit i = robot index i) among
+    /// the listeners of robots (see [`Inbox::create_for_robot`]); every other listener
+    /// (recorder, tools) is woken as usual. The sample reaches every subscriber all the same:
+    /// a robot not woken finds it at its next look. With every measurement waking every robot,
+    /// a tick cost O(N²) wake-ups; a robot only needs those of its neighbours.
+    pub fn send_to(&mut self, msg: &T, robots: u128) -> Result<usize, IpcError> {
+        let reached = self.publish(msg)?;
+        let mut failure = None;
+        self.notifier.for_each_listener(|listener, details| {
+            let wanted = robot_of_listener(details.listener_name.as_str()).is_none_or(|r| r < 128 && robots & (1u128 << r) != 0);
+            if wanted && let Err(e) = listener.notify() {
+                failure = Some(e);
+            }
+            CallbackProgression::Continue
+        });
+        match failure {
+            None => Ok(reached),
+            Some(e) => Err(IpcError::service(&self.name, "notify")(e)),
+        }
+    }
+
+    fn publish(&mut self, msg: &T) -> Result<usize, IpcError> {
         msg.validate(&self.ctx)
             .map_err(|source| IpcError::InvalidOutgoing {
                 service: self.name.as_str().to_string(),
@@ -310,7 +349,6 @@ impl<T: Message> Outbox<T> {
             .send()
             .map_err(IpcError::service(&self.name, "send sample"))?;
         self.sent += 1;
-        self.notify()?;
         Ok(reached)
     }
 
@@ -408,6 +446,26 @@ impl<T: Message> Inbox<T> {
         names: &ServiceNames,
         ctx: &ValidationContext,
     ) -> Result<Self, IpcError> {
+        Self::create_with(node, names, ctx, None)
+    }
+
+    /// Like [`Self::create`], for robot index `robot`: its listener carries the robot's name, so
+    /// [`Outbox::send_to`] can wake it alone.
+    pub fn create_for_robot(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+        robot: usize,
+    ) -> Result<Self, IpcError> {
+        Self::create_with(node, names, ctx, Some(robot))
+    }
+
+    fn create_with(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+        robot: Option<usize>,
+    ) -> Result<Self, IpcError> {
         let name = *names.publish_subscribe(T::CHANNEL);
         let qos = pubsub_qos(T::CHANNEL, ctx.robot_count());
         let service = open_publish_subscribe::<T>(node, &name, &qos)?;
@@ -417,8 +475,12 @@ impl<T: Message> Inbox<T> {
             .map_err(IpcError::service(&name, "create subscriber"))?;
         let event_name = *names.event(T::CHANNEL);
         let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
-        let listener = event
-            .listener_builder()
+        let mut builder = event.listener_builder();
+        if let Some(robot) = robot {
+            let port = PortName::new(&robot_listener_name(robot)).map_err(IpcError::service(&event_name, "name listener"))?;
+            builder = builder.name(&port);
+        }
+        let listener = builder
             .create()
             .map_err(IpcError::service(&event_name, "create listener"))?;
         // Everything that can be queued at once: every publisher's full queue.
@@ -434,22 +496,20 @@ impl<T: Message> Inbox<T> {
         })
     }
 
-    /// The listener to attach to a WaitSet (`waitset.attach_notification(inbox.listener())`).
+    /// The listener to attach to a WaitSet (through [`crate::runtime::Waiter`], which consumes
+    /// its wake-ups).
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }
 
-    /// Consumes pending wake-ups, then receives every pending sample (at most what all queues can
-    /// hold), validates it against `ctx` and calls `on_message` with each valid one. Invalid
-    /// samples and receive failures are counted in [`Self::stats`]. Returns the number delivered.
-    /// Takes `&self` so it can be called while [`Self::listener`] is attached to a WaitSet.
+    /// Receives every pending sample (at most what all queues can hold), validates it against
+    /// `ctx` and calls `on_message` with each valid one. Invalid samples and receive failures are
+    /// counted in [`Self::stats`]. Returns the number delivered. Wake-ups are not touched (no
+    /// syscall): the [`crate::runtime::Waiter`] consumes them, and an unconsumed one only makes
+    /// later notifications free. Takes `&self` so it can be called while [`Self::listener`] is
+    /// attached to a WaitSet.
     pub fn drain<F: FnMut(&T)>(&self, ctx: &ValidationContext, mut on_message: F) -> usize {
         let mut round = InboxStats::default();
-        // Wake-ups first: a sample arriving after this still leaves its own wake-up pending.
-        if let Err(e) = self.listener.try_wait(|_| {}) {
-            round.receive_errors += 1;
-            round.last_receive_error = Some(format!("listener try_wait: {e:?}"));
-        }
         for _ in 0..self.max_per_drain {
             match self.subscriber.receive() {
                 Ok(Some(sample)) => {
@@ -495,5 +555,19 @@ impl<T: Message> Inbox<T> {
     /// The publish/subscribe service name.
     pub fn service_name(&self) -> &ServiceName {
         &self.name
+    }
+}
+
+impl<T: Message> crate::runtime::WakeupSource for Inbox<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    fn consume_wakeups(&self) {
+        if let Err(e) = self.listener.try_wait(|_| {}) {
+            let mut stats = self.stats.borrow_mut();
+            stats.receive_errors += 1;
+            stats.last_receive_error = Some(format!("listener try_wait: {e:?}"));
+        }
     }
 }

@@ -6,7 +6,6 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::*;
 
 /// A run prefix no other test or test run uses: pid, counter, nanoseconds.
@@ -367,16 +366,14 @@ fn invalid_node_name_is_an_error() {
 }
 
 #[test]
-fn waitset_wakes_on_a_message_from_another_thread() {
+fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
     let run = new_run();
     let node = create_node(&run.config, "waiter").expect("node");
     let inbox = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .expect("waitset");
-    let guard = waitset
-        .attach_notification(inbox.listener())
-        .expect("attach");
+    let waiter = runtime::Waiter::new(&waitset, &[&inbox]).expect("attach");
 
     let mut expected = SharedMeasurement {
         robot: 2,
@@ -399,31 +396,57 @@ fn waitset_wakes_on_a_message_from_another_thread() {
     });
 
     let mut got = Vec::new();
-    let give_up = Instant::now() + Duration::from_secs(30);
-    while got.is_empty() && Instant::now() < give_up {
-        let result = waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&guard) {
-                        inbox.drain(&ctx(), |m| got.push(*m));
-                    }
-                    CallbackProgression::Continue
-                },
-                Duration::from_millis(200),
-            )
-            .expect("wait");
-        assert!(
-            matches!(result, WaitSetRunResult::AllEventsHandled),
-            "{result:?}"
-        );
-    }
+    let end = waiter
+        .wait_until(Instant::now() + Duration::from_secs(30), || {
+            inbox.drain(&ctx(), |m| got.push(*m));
+            !got.is_empty()
+        })
+        .expect("wait");
+    assert_eq!(end, runtime::WaitEnd::Ready);
+    assert_eq!(got, vec![expected], "the Waiter woke and drain delivered the message");
+
+    // The wake-up was consumed: with nothing more sent, the next wait sleeps until its deadline
+    // (looking again only on its sweep timeouts: 1, 2, 4, 8, 16 ms, then every 25 ms) instead
+    // of spinning on a listener that stays readable.
+    let mut looks = 0;
+    let started = Instant::now();
+    let end = waiter
+        .wait_until(started + Duration::from_millis(200), || {
+            looks += 1;
+            inbox.drain(&ctx(), |m| got.push(*m));
+            false
+        })
+        .expect("wait");
+    assert_eq!(end, runtime::WaitEnd::Deadline);
+    assert!(started.elapsed() >= Duration::from_millis(200));
+    assert!(looks <= 30, "ready() ran {looks} times in 200 ms of waiting: the wait spins");
+    assert_eq!(got.len(), 1, "nothing else arrived");
     let _ = done_tx.send(());
     sender.join().expect("sender thread").expect("sender");
-    assert_eq!(
-        got,
-        vec![expected],
-        "the WaitSet woke and drain delivered the message"
-    );
+}
+
+#[test]
+fn send_to_wakes_only_the_named_robots_and_every_other_listener() {
+    let run = new_run();
+    let node = create_node(&run.config, "robots").expect("node");
+    let robots: Vec<Inbox<SharedMeasurement>> = (0..ROBOTS as usize)
+        .map(|r| Inbox::create_for_robot(&node, &run.names, &ctx(), r).expect("robot inbox"))
+        .collect();
+    let tool = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("tool inbox");
+    let mut outbox = Outbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("outbox");
+    let mut msg = SharedMeasurement { robot: 0, tick: 5, ..SharedMeasurement::zeroed() };
+    msg.set_rows(0b1, &[1.0]).expect("fits");
+    let reached = outbox.send_to(&msg, 1u128 << 1).expect("send");
+    assert_eq!(reached, ROBOTS as usize + 1, "the sample reaches every subscriber");
+
+    let woken = |inbox: &Inbox<SharedMeasurement>| inbox.listener().try_wait(|_| {}).expect("try_wait") > 0;
+    assert!(!woken(&robots[0]), "robot 0 was not asked for");
+    assert!(woken(&robots[1]), "robot 1 was asked for");
+    assert!(!woken(&robots[2]), "robot 2 was not asked for");
+    assert!(woken(&tool), "a listener that is no robot's (recorder, tools) is always woken");
+    for inbox in robots.iter().chain([&tool]) {
+        assert_eq!(inbox.drain(&ctx(), |_| {}), 1, "{} has the sample", inbox.service_name().as_str());
+    }
 }
 
 const CHILD_ENV: &str = "RESMON_IPC_TYPES_CHILD_PREFIX";

@@ -5,7 +5,7 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
-use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL};
 use process_sim::world::World;
 use std::process::ExitCode;
@@ -41,12 +41,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut tick_out = Outbox::<WorldTick>::create(&shell.node, &shell.names, &shell.ctx)?;
     let mut truth_out = Outbox::<WorldTruth>::create(&shell.node, &shell.names, &shell.ctx)?;
     let commands = Inbox::<VelocityCommand>::create(&shell.node, &shell.names, &shell.ctx)?;
-    let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
     let graphs = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &shell.ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let _g1 = waitset.attach_notification(commands.listener())?;
-    let _g2 = waitset.attach_notification(statuses.listener())?;
-    let _g3 = waitset.attach_notification(graphs.listener())?;
     let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "world.jsonl"))?;
     shell.signal_ready()?;
 
@@ -56,7 +52,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut alive = everyone;
     let mut decided: Option<u64> = None; // decided_tick of the newest graph; u64::MAX = "before tick 0"
     let startup = Instant::now() + Duration::from_secs(args.startup_timeout_s);
-    let end = wait_until(&waitset, startup, || {
+    // Statuses matter only for the hellos: the inbox closes after start-up, so the agents'
+    // statuses of every tick do not wake the world.
+    let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let startup_waiter = Waiter::new(&waitset, &[&commands, &statuses, &graphs])?;
+    let end = startup_waiter.wait_until(startup, || {
         statuses.drain(&ctx, |m| {
             if m.tick == HELLO_TICK {
                 hello |= 1u128 << m.robot;
@@ -68,6 +68,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         });
         hello & everyone == everyone && decided.is_some()
     })?;
+    drop(startup_waiter);
+    let statuses_stats = statuses.stats();
+    drop(statuses);
+    let waiter = Waiter::new(&waitset, &[&commands, &graphs])?;
     match end {
         WaitEnd::Ready => info!("all {n} agents and the base station are up"),
         WaitEnd::Terminate => return Ok(()),
@@ -97,7 +101,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Mode::Lockstep => Instant::now() + shell.deadline(),
             Mode::Realtime => started + period * (t as u32 + 1),
         };
-        let end = wait_until(&waitset, tick_deadline, || {
+        let end = waiter.wait_until(tick_deadline, || {
             // A restarted agent gets this tick from the history.
             let _ = tick_out.update_connections();
             commands.drain(&ctx, |c| {
@@ -113,7 +117,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 alive = g.alive;
                 decided = Some(g.decided_tick);
             });
-            statuses.drain(&ctx, |_| {});
             shell.args.mode == Mode::Lockstep && answered & alive == alive && decided.is_some_and(|d| d != u64::MAX && d >= t)
         })?;
         match end {
@@ -135,7 +138,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     records.flush()?;
     let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
     let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, ..Default::default() };
-    for st in [commands.stats(), statuses.stats(), graphs.stats()] {
+    for st in [commands.stats(), statuses_stats, graphs.stats()] {
         stats.absorb(&st);
     }
     stats.write(shell.run_dir())?;

@@ -7,7 +7,7 @@ use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
-use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, init_logging, wait_until};
+use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, Waiter, init_logging};
 use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
@@ -197,16 +197,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 
     let inboxes = Inboxes::open(&shell)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let _guards = [
-        waitset.attach_notification(inboxes.ticks.listener())?,
-        waitset.attach_notification(inboxes.truth.listener())?,
-        waitset.attach_notification(inboxes.commands.listener())?,
-        waitset.attach_notification(inboxes.measurements.listener())?,
-        waitset.attach_notification(inboxes.statuses.listener())?,
-        waitset.attach_notification(inboxes.reports.listener())?,
-        waitset.attach_notification(inboxes.acks.listener())?,
-        waitset.attach_notification(inboxes.graphs.listener())?,
-    ];
+    let i = &inboxes;
+    let waiter = Waiter::new(&waitset, &[&i.ticks, &i.truth, &i.commands, &i.measurements, &i.statuses, &i.reports, &i.acks, &i.graphs])?;
     let (tx, rx) = crossbeam::channel::bounded::<Captured>(args.queue_capacity);
     let writer_thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || write_loop(writer, rx))?;
     shell.signal_ready()?;
@@ -216,7 +208,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut counts = Counts::default();
     let mut terminated = false;
     while !counts.world_final {
-        let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
+        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
             inboxes.drain(&ctx, &tx, &mut counts);
             counts.world_final
         })?;
@@ -233,7 +225,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let expected: Vec<String> = ["world".to_string(), "base_station".to_string()].into_iter().chain((1..=s.robot_count()).map(|i| format!("agent-{i}"))).collect();
     let mut others = BTreeMap::new();
     let stats_deadline = Instant::now() + if terminated { Duration::ZERO } else { Duration::from_secs_f64(args.stats_wait_s) };
-    let _ = wait_until(&waitset, stats_deadline, || {
+    let _ = waiter.wait_until(stats_deadline, || {
         shell.heartbeat();
         for name in &expected {
             if !others.contains_key(name)

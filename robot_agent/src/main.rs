@@ -4,7 +4,7 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, wait_until, CommonArgs, Mode, ProcessShell, WaitEnd};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
@@ -67,14 +67,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut status_out = Outbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let mut report_out = Outbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
-    let shares_in = Inbox::<SharedMeasurement>::create(&shell.node, &shell.names, &ctx)?;
+    let shares_in = Inbox::<SharedMeasurement>::create_for_robot(&shell.node, &shell.names, &ctx, me)?;
     let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let _g1 = waitset.attach_notification(ticks_in.listener())?;
-    let _g2 = waitset.attach_notification(shares_in.listener())?;
-    let _g3 = waitset.attach_notification(graphs_in.listener())?;
-    let _g4 = waitset.attach_notification(acks_in.listener())?;
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &shares_in, &graphs_in, &acks_in])?;
     let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
     let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
     restore_after_restart(&mut core, &records_path, &state_path);
@@ -93,9 +90,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut shared: BTreeMap<u64, Vec<Rows>> = BTreeMap::new();
     let mut share = Box::new(SharedMeasurement::zeroed());
     let mut deadline_misses = 0u64;
+    let mut cpu_ms_at_first_tick: Option<f64> = None;
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
-        let end = wait_until(&waitset, Instant::now() + IDLE_WAIT, || {
+        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
             // A restarted neighbour gets our last measurement from the history.
             let _ = share_out.update_connections();
             graphs_in.drain(&ctx, |g| {
@@ -131,6 +129,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             break;
         }
         let t = w.tick;
+        cpu_ms_at_first_tick.get_or_insert_with(|| ipc_types::records::own_resource_usage().0);
         let poses = &w.poses[..s.robot_count()];
         let mine = &w.readings[me];
         let own = core.observe_own(t, mine.sensors_with_data, mine.values());
@@ -138,14 +137,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         share.tick = t;
         share.epoch = core.epoch();
         share.set_rows(own.sensors, &own.values)?;
-        share_out.send(&share)?;
-
+        // Fusion is symmetric (same graph, alive set and poses on both ends), so the robots we
+        // expect measurements from are the ones that expect ours: wake only those.
         let expected = core.fused_neighbours(poses);
+        share_out.send_to(&share, expected.iter().fold(0u128, |m, &j| m | 1u128 << j))?;
         let wait = match shell.args.mode {
             Mode::Lockstep => shell.deadline(),
             Mode::Realtime => REALTIME_SHARE_WAIT,
         };
-        let end = wait_until(&waitset, Instant::now() + wait, || {
+        let end = waiter.wait_until(Instant::now() + wait, || {
             // A restarted neighbour gets our measurement of this tick from the history.
             let _ = share_out.update_connections();
             collect_shares(&shares_in, &ctx, me, &core, &mut shared);
@@ -206,7 +206,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         status_out.send(&status)?;
     }
     records.flush()?;
-    let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), ..Default::default() };
+    let loop_cpu_ms = cpu_ms_at_first_tick.map(|at_start| ipc_types::records::own_resource_usage().0 - at_start);
+    let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), loop_cpu_ms, ..Default::default() };
     for st in [ticks_in.stats(), shares_in.stats(), graphs_in.stats(), acks_in.stats()] {
         stats.absorb(&st);
     }

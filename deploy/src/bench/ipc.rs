@@ -1,7 +1,7 @@
 //! The IPC benchmark: this process and a `resmon_bench_peer` process play ping-pong with one
 //! payload type at a time, over
 //! - iceoryx2 publish/subscribe, busy-polling `receive()` (`poll`),
-//! - iceoryx2 publish/subscribe + event, waiting on a WaitSet with [`wait_until`] as every resmon
+//! - iceoryx2 publish/subscribe + event, waiting on a WaitSet with [`Waiter::wait_until`] as every resmon
 //!   process does (`block`),
 //! - a Unix domain stream socket (std::os::unix::net) with spinning non-blocking reads (`poll`)
 //!   or blocking reads (`block`), carrying the same bytes.
@@ -19,7 +19,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use ipc_types::runtime::{wait_until, WaitEnd};
+use ipc_types::runtime::{WaitEnd, Waiter};
 use ipc_types::{
     create_node, iceoryx2_config, open_event, open_publish_subscribe, AgentStatus, DesiredGraph, EventQos, FaultReport, PubSubQos,
     SharedMeasurement, VelocityCommand, WorldTick,
@@ -438,9 +438,9 @@ fn measure_case(plan: &Plan, transport: Transport, wait: Wait, payload: PayloadK
     let (round_trip, one_way) = with_payload!(payload, T => match transport {
         Transport::Iceoryx2 => {
             let end = IceoryxEnd::<T>::open(&plan.prefix, payload, wait, Side::Bench)?;
-            let _attached = end.attach()?;
+            let mut attached = end.attach()?;
             let peer = PeerProcess::spawn(plan, transport, wait, payload, None)?;
-            ping_pong::<T, _>(&mut &end, plan, peer)?
+            ping_pong::<T, _>(&mut attached, plan, peer)?
         }
         Transport::Uds => {
             let path = plan.socket_dir.join(format!("{}-{}.sock", payload.label(), wait.name()));
@@ -539,7 +539,7 @@ const BENCH_QOS: PubSubQos = PubSubQos {
     subscriber_max_borrowed_samples: 2,
     enable_safe_overflow: true,
 };
-const BENCH_EVENT_QOS: EventQos = EventQos { max_notifiers: 2, max_listeners: 2, max_nodes: 4 };
+const BENCH_EVENT_QOS: EventQos = EventQos { max_notifiers: 2, max_listeners: 2, max_nodes: 4, event_id_max_value: ipc_types::services::EVENT_ID_MAX_VALUE };
 
 /// An iceoryx2 end: publisher + notifier towards the other side, subscriber + listener from it.
 struct IceoryxEnd<T: BenchPayload> {
@@ -592,20 +592,30 @@ impl<T: BenchPayload> IceoryxEnd<T> {
     }
 
     /// Attaches the listener to the WaitSet once (block mode), as the runtime does at start-up.
-    fn attach(&self) -> Result<Option<iceoryx2::waitset::WaitSetGuard<'_, '_, ipc::Service>>, BenchError> {
-        match self.wait {
-            Wait::Poll => Ok(None),
-            Wait::Block => self.waitset.attach_notification(&self.listener).map(Some).map_err(iceoryx_error("attach listener")),
-        }
+    fn attach(&self) -> Result<AttachedEnd<'_, T>, BenchError> {
+        let waiter = match self.wait {
+            Wait::Poll => None,
+            Wait::Block => Some(Waiter::new(&self.waitset, &[&self.listener])?),
+        };
+        Ok(AttachedEnd { end: self, waiter })
     }
+}
 
-    /// Waits for the next sample and hands it to `on_sample` (block mode: after [`Self::attach`]).
+/// An [`IceoryxEnd`] with its listener attached (block mode).
+struct AttachedEnd<'a, T: BenchPayload> {
+    end: &'a IceoryxEnd<T>,
+    waiter: Option<Waiter<'a>>,
+}
+
+impl<T: BenchPayload> AttachedEnd<'_, T> {
+    /// Waits for the next sample and hands it to `on_sample`.
     fn next<R>(&self, deadline: Instant, mut on_sample: impl FnMut(&T) -> R) -> Result<Option<R>, BenchError> {
-        match self.wait {
-            Wait::Poll => {
+        let end = self.end;
+        match &self.waiter {
+            None => {
                 let mut spins = 0u32;
                 loop {
-                    if let Some(s) = self.subscriber.receive().map_err(iceoryx_error("receive"))? {
+                    if let Some(s) = end.subscriber.receive().map_err(iceoryx_error("receive"))? {
                         return Ok(Some(on_sample(s.payload())));
                     }
                     spins += 1;
@@ -615,13 +625,11 @@ impl<T: BenchPayload> IceoryxEnd<T> {
                     std::hint::spin_loop();
                 }
             }
-            Wait::Block => {
+            Some(waiter) => {
                 let mut out = None;
                 let mut failure = None;
-                let end = wait_until(&self.waitset, deadline, || {
-                    // Wake-ups first, as Inbox::drain does: a later sample leaves its own.
-                    let _ = self.listener.try_wait(|_| {});
-                    match self.subscriber.receive() {
+                let end = waiter.wait_until(deadline, || {
+                    match end.subscriber.receive() {
                         Ok(Some(s)) => {
                             out = Some(on_sample(s.payload()));
                             true
@@ -645,9 +653,9 @@ impl<T: BenchPayload> IceoryxEnd<T> {
     }
 }
 
-impl<T: BenchPayload> Exchange<T> for &IceoryxEnd<T> {
+impl<T: BenchPayload> Exchange<T> for AttachedEnd<'_, T> {
     fn send(&mut self, msg: &T) -> Result<(), BenchError> {
-        self.publish(msg, None)
+        self.end.publish(msg, None)
     }
 
     fn receive(&mut self, deadline: Instant) -> Result<Option<u64>, BenchError> {
@@ -857,10 +865,10 @@ pub fn run_peer(args: &PeerArgs) -> Result<(), BenchError> {
 
 fn echo_iceoryx2<T: BenchPayload>(args: &PeerArgs, payload: PayloadKind) -> Result<(), BenchError> {
     let end = IceoryxEnd::<T>::open(&args.prefix, payload, args.wait, Side::Peer)?;
-    let _attached = end.attach()?;
+    let attached = end.attach()?;
     loop {
         // A long deadline: the parent's death ends this process (PDEATHSIG).
-        let echoed = end.next(Instant::now() + Duration::from_secs(3600), |m| {
+        let echoed = attached.next(Instant::now() + Duration::from_secs(3600), |m| {
             let t1 = sys::now_ns();
             if m.stamp() == STOP_STAMP {
                 return Ok(false);
