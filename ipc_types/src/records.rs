@@ -72,6 +72,10 @@ pub struct ProcessStats {
     /// Peak resident memory, KiB.
     #[serde(default)]
     pub max_rss_kib: u64,
+    /// Agents: CPU time (user + system) from the first tick on, milliseconds: the loop's share
+    /// of `cpu_ms`, without start-up.
+    #[serde(default)]
+    pub loop_cpu_ms: Option<f64>,
     /// The world only: wall time of each lockstep tick, from publishing it to every answer.
     #[serde(default)]
     pub tick_latency_us: Option<LatencySummary>,

@@ -12,8 +12,8 @@
 //!    (N publishers × N subscribers, validated), each agent's Kalman predict + update, its FCBF
 //!    QP, and its whole `AgentCore::finish_tick`.
 //!
-//! An agent's CPU per tick is its CPU time from readiness (its ready file, sampled from
-//! /proc/PID/task/*/schedstat) to exit (getrusage, in its stats file), divided by the ticks.
+//! An agent's CPU per tick is the CPU time of its loop, from its first tick to its exit
+//! (getrusage, `loop_cpu_ms` in its stats file), divided by the ticks.
 
 use super::stats::{human_bytes, text_table, Percentiles};
 use super::{sys, BenchError, PrefixGuard};
@@ -52,8 +52,9 @@ pub const MIN_SPACING: f64 = 0.25;
 const MAX_SPACING: f64 = 0.35;
 /// Distance of the outermost robots from the arena walls (m).
 const WALL_MARGIN: f64 = 0.2;
-/// How often the sampler looks at /dev/shm and the ready files.
-const SAMPLE_PERIOD: Duration = Duration::from_millis(5);
+/// How often the sampler looks at /dev/shm. The services' files live as long as the run, so a
+/// slow sampler sees their peak; scanning every 5 ms cost the 64-robot run a tenth of a core.
+const SAMPLE_PERIOD: Duration = Duration::from_millis(50);
 
 /// `resmon bench loop`.
 #[derive(Debug, Clone, clap::Args)]
@@ -110,8 +111,8 @@ pub struct LoopRow {
     pub cpu_us_per_agent_tick: f64,
     /// Mean over agents of CPU time / wall time of the tick loop.
     pub agent_cpu_share: f64,
-    /// False when the agents' CPU at readiness could not be sampled: the CPU figures then
-    /// include start-up.
+    /// False when some agent reported no loop CPU time (it never got a tick): the CPU figures
+    /// then include start-up.
     pub cpu_excludes_startup: bool,
     pub deadline_misses: u64,
     pub memory: Memory,
@@ -250,22 +251,17 @@ pub fn generated_scenario(n: usize, ticks: u64) -> Result<Scenario, BenchError> 
 struct Sampled {
     shm_bytes: u64,
     shm_allocated_bytes: u64,
-    /// Sum over agents of their CPU time when every process was ready.
-    agents_cpu_at_ready_ns: Option<u64>,
 }
 
-/// Samples /dev/shm and, once all ready files exist, the agents' CPU time.
+/// Samples the run's /dev/shm files while it runs.
 struct Sampler {
     stop: Arc<AtomicBool>,
     handle: JoinHandle<Sampled>,
 }
 
 impl Sampler {
-    fn start(prefix: &str, run_dir: &Path, robots: usize) -> Result<Self, BenchError> {
+    fn start(prefix: &str) -> Result<Self, BenchError> {
         let file_prefix = iceoryx2_file_prefix(prefix)?;
-        let prefix = prefix.to_string();
-        let ready_files: Vec<PathBuf> =
-            ["world".to_string(), "base_station".to_string()].into_iter().chain((1..=robots).map(|i| format!("agent-{i}"))).map(|name| run_dir.join("run").join(format!("{name}.ready"))).collect();
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let handle = std::thread::spawn(move || {
@@ -274,13 +270,6 @@ impl Sampler {
                 let (size, allocated) = sys::shared_memory_of(Path::new("/dev/shm"), &file_prefix);
                 s.shm_bytes = s.shm_bytes.max(size);
                 s.shm_allocated_bytes = s.shm_allocated_bytes.max(allocated);
-                if s.agents_cpu_at_ready_ns.is_none() && ready_files.iter().all(|f| f.exists()) {
-                    let pids = sys::find_processes("robot_agent", "--prefix", &prefix);
-                    if pids.len() == robots {
-                        let cpu: Option<Vec<u64>> = pids.iter().map(|&p| sys::process_cpu_ns(p)).collect();
-                        s.agents_cpu_at_ready_ns = cpu.map(|v| v.iter().sum());
-                    }
-                }
                 std::thread::sleep(SAMPLE_PERIOD);
             }
             s
@@ -309,7 +298,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
     let scenario_path = out_dir.join(format!("scenario-{n}-robots-{}-ticks.toml", scenario.file.team.ticks));
     super::write_file(&scenario_path, &scenario.to_toml())?;
     let guard = PrefixGuard::new("loop");
-    let sampler = Sampler::start(&guard.prefix, &run_dir, n)?;
+    let sampler = Sampler::start(&guard.prefix)?;
     let args = RunArgs {
         scenario: Some(scenario_path),
         mode,
@@ -327,11 +316,10 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
     let base = read_stats(&run_dir, "base_station")?;
     let agents: Vec<ProcessStats> = (1..=n).map(|i| read_stats(&run_dir, &format!("agent-{i}"))).collect::<Result<_, _>>()?;
     let latency = world.tick_latency_us.clone().ok_or_else(|| BenchError::Missing("the world's stats have no tick latency".into()))?;
-    let agents_cpu_ns: f64 = agents.iter().map(|a| a.cpu_ms * 1e6).sum();
-    let loop_cpu_ns = match sampled.agents_cpu_at_ready_ns {
-        Some(at_ready) => (agents_cpu_ns - at_ready as f64).max(0.0),
-        None => agents_cpu_ns,
-    };
+    // Each agent reports the CPU time of its loop (from its first tick); an agent that never
+    // got a tick has none, and then the whole process's time stands in.
+    let cpu_excludes_startup = agents.iter().all(|a| a.loop_cpu_ms.is_some());
+    let loop_cpu_ns: f64 = agents.iter().map(|a| a.loop_cpu_ms.unwrap_or(a.cpu_ms) * 1e6).sum();
     let ticks = latency.count.max(1);
     let loop_s = if latency.per_second > 0.0 { latency.count as f64 / latency.per_second } else { f64::NAN };
     Ok(LoopRow {
@@ -345,7 +333,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
         max_us: latency.max_us,
         cpu_us_per_agent_tick: loop_cpu_ns / 1e3 / n as f64 / ticks as f64,
         agent_cpu_share: loop_cpu_ns / 1e9 / n as f64 / loop_s,
-        cpu_excludes_startup: sampled.agents_cpu_at_ready_ns.is_some(),
+        cpu_excludes_startup,
         deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
         memory: Memory {
             world_rss_kib: world.max_rss_kib,
@@ -605,7 +593,7 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
         .collect();
     out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "target"], &body));
 
-    out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 5 ms):\n");
+    out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 50 ms):\n");
     let kib = |k: u64| human_bytes(k as f64 * 1024.0);
     let body: Vec<Vec<String>> = rows
         .iter()

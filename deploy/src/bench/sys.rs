@@ -100,39 +100,6 @@ pub fn kernel_release() -> String {
     std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|s| s.trim().to_string()).unwrap_or_else(|_| "unknown".into())
 }
 
-/// CPU time of every thread of process `pid` in nanoseconds (sum of the first field of
-/// /proc/PID/task/*/schedstat), or `None` when the process is gone.
-pub fn process_cpu_ns(pid: u32) -> Option<u64> {
-    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
-    let mut total = 0u64;
-    let mut any = false;
-    for t in tasks.flatten() {
-        if let Some(ns) = std::fs::read_to_string(t.path().join("schedstat")).ok().and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<u64>().ok())) {
-            total += ns;
-            any = true;
-        }
-    }
-    any.then_some(total)
-}
-
-/// Processes whose executable file name is `exe_name` and whose command line contains the
-/// argument pair `flag value` (e.g. `--prefix <run prefix>`).
-pub fn find_processes(exe_name: &str, flag: &str, value: &str) -> Vec<u32> {
-    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
-    let mut pids = Vec::new();
-    for e in entries.flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else { continue };
-        let args: Vec<&[u8]> = raw.split(|&b| b == 0).collect();
-        let exe_matches = args.first().is_some_and(|a| Path::new(std::str::from_utf8(a).unwrap_or("")).file_name().is_some_and(|n| n == exe_name));
-        let has_pair = args.windows(2).any(|w| w[0] == flag.as_bytes() && w[1] == value.as_bytes());
-        if exe_matches && has_pair {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
 /// Shared memory of the files in `dir` whose names start with `file_prefix`: (sum of file sizes,
 /// sum of allocated bytes). iceoryx2 sizes its segments for the worst case; allocated bytes are
 /// the pages actually touched.
@@ -167,21 +134,7 @@ mod tests {
     }
 
     #[test]
-    fn own_process_is_found_and_has_cpu_time() {
-        let me = std::process::id();
-        let before = process_cpu_ns(me).expect("schedstat of this process");
-        // The kernel folds a running thread's time into schedstat at scheduler ticks and
-        // switches, so spin for several ticks' worth (and yield) before reading again.
-        let started = std::time::Instant::now();
-        let mut x = 0u64;
-        while started.elapsed() < std::time::Duration::from_millis(60) {
-            for i in 0..100_000u64 {
-                x = x.wrapping_mul(31).wrapping_add(i);
-            }
-            std::thread::yield_now();
-        }
-        std::hint::black_box(x);
-        assert!(process_cpu_ns(me).unwrap() > before);
+    fn machine_facts_are_read() {
         assert!(!affinity().unwrap().is_empty());
         assert!(scheduling_policy().starts_with("SCHED_"));
         let a = now_ns();
