@@ -558,8 +558,13 @@ fn memory_csv(rows: &[LoopRow]) -> String {
 
 /// Agents' CPU per tick the pieces predict on `cores` CPUs, as ticks per second: the tick's
 /// serial parts (world, fan-outs) plus N agents' work spread over the cores.
+/// The mean of the piece of team size `n` whose name starts with `name`, if it was timed.
+fn piece_mean(pieces: &[PieceRow], n: usize, name: &str) -> Option<f64> {
+    pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us).filter(|v| v.is_finite())
+}
+
 fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<f64> {
-    let get = |name: &str| pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us);
+    let get = |name: &str| piece_mean(pieces, n, name);
     let serial = get("world sense")? + get("WorldTick fan-out")? + get("measurement fan-out")?;
     let agents = get("agent finish_tick")? * n as f64;
     Some(1e6 / (serial + agents / cores.min(n).max(1) as f64))
@@ -624,23 +629,48 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
     let mut ns: Vec<usize> = pieces.iter().map(|p| p.robots).collect();
     ns.dedup();
     for n in ns {
-        let get = |name: &str| pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us).unwrap_or(f64::NAN);
-        let (kf, qp, whole) = (get("Kalman"), get("FCBF"), get("agent finish_tick"));
-        let team_cpu = get("world sense") + get("WorldTick fan-out") + get("measurement fan-out") + whole * n as f64;
-        let measured = rows.iter().find(|r| r.robots == n && r.mode == "lockstep");
-        let predicted = predicted_ticks_per_s(pieces, n, cores).unwrap_or(f64::NAN);
-        let mut parts = [("KF", kf * n as f64), ("QP", qp * n as f64), ("Gramians/OHO/rest of finish_tick", (whole - kf - qp).max(0.0) * n as f64), ("world", get("world sense")), ("WorldTick fan-out", get("WorldTick fan-out")), ("measurement fan-out", get("measurement fan-out"))];
-        parts.sort_by(|a, b| b.1.total_cmp(&a.1));
-        out.push_str(&format!(
-            "  N = {n}: computation {:.0} µs CPU per tick ({}), so at most {:.0} ticks/s on {cores} cores; measured {}; the rest of a tick is waiting: 4 wake-up hops (tick → agents → neighbours → world/base → world) and scheduling {} processes on {cores} cores\n",
-            team_cpu,
-            parts.iter().map(|(k, v)| format!("{k} {:.0}%", 100.0 * v / team_cpu)).collect::<Vec<_>>().join(", "),
-            predicted,
-            measured.map(|r| format!("{:.0} ticks/s", r.ticks_per_s)).unwrap_or_else(|| "-".into()),
+        out.push_str(&format!("  N = {n}: {}\n", tick_breakdown(rows, pieces, n, cores)));
+    }
+    out
+}
+
+/// One line of "where a lockstep tick goes" for team size `n`: the timed computation, the
+/// agents' measured CPU beside it, and what the computation alone would allow. Pieces that
+/// could not be timed are named, never summed as NaN.
+fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize) -> String {
+    let get = |name: &str| piece_mean(pieces, n, name);
+    let (kf, qp, whole) = (get("Kalman").unwrap_or(0.0), get("FCBF").unwrap_or(0.0), get("agent finish_tick").unwrap_or(0.0));
+    let nf = n as f64;
+    let candidates = [
+        ("KF", Some(kf * nf)),
+        ("QP", Some(qp * nf)),
+        ("Gramians/OHO/rest of finish_tick", Some((whole - kf - qp).max(0.0) * nf)),
+        ("world", get("world sense")),
+        ("WorldTick fan-out", get("WorldTick fan-out")),
+        ("measurement fan-out", get("measurement fan-out")),
+    ];
+    let mut parts: Vec<(&str, f64)> = candidates.iter().filter_map(|&(k, v)| v.map(|v| (k, v))).collect();
+    let untimed: Vec<&str> = candidates.iter().filter(|(_, v)| v.is_none()).map(|(k, _)| *k).collect();
+    parts.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let computation: f64 = parts.iter().map(|(_, v)| v).sum();
+    let mut line = format!(
+        "computation {computation:.0} µs CPU per tick ({}{})",
+        parts.iter().map(|(k, v)| format!("{k} {:.0}%", 100.0 * v / computation)).collect::<Vec<_>>().join(", "),
+        if untimed.is_empty() { String::new() } else { format!("; not timed: {}", untimed.join(", ")) }
+    );
+    if let Some(bound) = predicted_ticks_per_s(pieces, n, cores) {
+        line.push_str(&format!(", so at most {bound:.0} ticks/s on {cores} cores"));
+    }
+    if let Some(r) = rows.iter().find(|r| r.robots == n && r.mode == "lockstep") {
+        let agents_cpu = r.cpu_us_per_agent_tick * nf;
+        line.push_str(&format!(
+            "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU is messaging (publish, notify, wake-ups, receive, validation) and bookkeeping, and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)",
+            r.ticks_per_s,
+            100.0 * (1.0 - whole / r.cpu_us_per_agent_tick).max(0.0),
             n + 2
         ));
     }
-    out
+    line
 }
 
 #[cfg(test)]
@@ -693,6 +723,24 @@ mod tests {
             .collect();
         assert!((rows.mean_us - expected.iter().sum::<f64>() / 9.0).abs() < 1e-9);
         assert!(predicted_ticks_per_s(&pieces, 9, 2).is_some_and(|t| t.is_finite() && t > 0.0));
+    }
+
+    #[test]
+    fn tick_breakdown_names_untimed_pieces_and_never_prints_nan() {
+        let piece = |name: &'static str, mean_us: f64| PieceRow { robots: 64, piece: name, scope: "per agent", p50_us: mean_us, p90_us: mean_us, mean_us };
+        let pieces = vec![
+            piece("world sense + step", 12.0),
+            piece("WorldTick fan-out (1 → N, copied)", f64::NAN),
+            piece("measurement fan-out (N → N)", f64::NAN),
+            piece("Kalman predict + update", 20.0),
+            piece("FCBF QP (clarabel)", 60.0),
+            piece("agent finish_tick (KF + QP + Gramians/OHO)", 100.0),
+        ];
+        let line = tick_breakdown(&[], &pieces, 64, 2);
+        assert!(!line.contains("NaN"), "{line}");
+        assert!(line.contains("not timed: WorldTick fan-out, measurement fan-out"), "{line}");
+        // 64 × 100 µs of finish_tick plus 12 µs of world.
+        assert!(line.starts_with("computation 6412 µs CPU per tick"), "{line}");
     }
 
     #[test]
