@@ -215,6 +215,18 @@ pub struct Snapshot {
     pub notes: Vec<String>,
 }
 
+/// The reconfiguration a snapshot shows in colour: its added and removed edges, and its name.
+#[derive(Debug, Clone, Default)]
+struct LatestChange {
+    added: Vec<(usize, usize)>,
+    removed: Vec<(usize, usize)>,
+    by: Option<String>,
+}
+
+fn snapshot(file_name: String, title: String, (tick, poses): (u64, Vec<[f64; 3]>), team: &DesiredTeam, change: &LatestChange, notes: Vec<String>) -> Snapshot {
+    Snapshot { file_name, title, tick, poses, team: team.clone(), added: change.added.clone(), removed: change.removed.clone(), changed_by: change.by.clone(), notes }
+}
+
 fn edges0(edges: &[[usize; 2]], n: usize) -> Vec<(usize, usize)> {
     edges.iter().filter(|[i, j]| (1..=n).contains(i) && (1..=n).contains(j) && i != j).map(|&[i, j]| (i.min(j) - 1, i.max(j) - 1)).collect()
 }
@@ -262,21 +274,10 @@ pub fn snapshots(s: &Scenario, r: &RunRecords) -> (Vec<Snapshot>, Vec<String>) {
         None => None,
     };
     let (t0, p0) = start.unwrap_or_else(|| (0, s.initial_poses()));
-    out.push(Snapshot {
-        file_name: "snapshot-start.png".into(),
-        title: format!("Start — tick {t0} (t = {:.2} s)", t0 as f64 * dt),
-        tick: t0,
-        poses: p0,
-        team: team.clone(),
-        added: vec![],
-        removed: vec![],
-        changed_by: None,
-        notes: vec!["initial communication graph".into()],
-    });
+    let none = LatestChange::default();
+    out.push(snapshot("snapshot-start.png".into(), format!("Start — tick {t0} (t = {:.2} s)", t0 as f64 * dt), (t0, p0), &team, &none, vec!["initial communication graph".into()]));
     // The latest reconfiguration: its added and removed edges, and its name.
-    let mut added: Vec<(usize, usize)> = vec![];
-    let mut removed: Vec<(usize, usize)> = vec![];
-    let mut changed_by: Option<String> = None;
+    let mut latest = LatestChange::default();
     let (mut faults, mut changes) = (0usize, 0usize);
     for b in &r.base {
         team.apply(b);
@@ -288,78 +289,46 @@ pub fn snapshots(s: &Scenario, r: &RunRecords) -> (Vec<Snapshot>, Vec<String>) {
                 // snapshot, and the later ones still show the last reconfiguration's.
                 let (a, rm) = (edges0(added_ids, n), edges0(removed_ids, n));
                 let reconfigured = !a.is_empty() || !rm.is_empty();
+                let this = LatestChange { added: a, removed: rm, by: reconfigured.then(|| format!("fault {faults}")) };
                 if reconfigured {
-                    (added, removed, changed_by) = (a.clone(), rm.clone(), Some(format!("fault {faults}")));
+                    latest = this.clone();
                 }
-                if let Some((t, poses)) = lookup(*decided_tick, &name, &mut skipped) {
-                    out.push(Snapshot {
-                        file_name: name,
-                        title: format!("Fault {faults} — sensor {sensor} of robot {robot} failed at tick {tick}; decided at tick {t} (t = {:.2} s)", t as f64 * dt),
-                        tick: t,
-                        poses,
-                        team: team.clone(),
-                        changed_by: reconfigured.then(|| format!("fault {faults}")),
-                        added: a,
-                        removed: rm,
-                        notes: vec![
-                            format!("robot {robot} lost sensor {sensor}"),
-                            format!("verdict: {verdict}, epoch {epoch}"),
-                            format!("lost OHO: {}", ids(lost_oho)),
-                            format!("added: {}", edge_list(added_ids)),
-                            format!("removed: {}", edge_list(removed_ids)),
-                        ],
-                    });
+                if let Some(at) = lookup(*decided_tick, &name, &mut skipped) {
+                    let title = format!("Fault {faults} — sensor {sensor} of robot {robot} failed at tick {tick}; decided at tick {} (t = {:.2} s)", at.0, at.0 as f64 * dt);
+                    let notes = vec![
+                        format!("robot {robot} lost sensor {sensor}"),
+                        format!("verdict: {verdict}, epoch {epoch}"),
+                        format!("lost OHO: {}", ids(lost_oho)),
+                        format!("added: {}", edge_list(added_ids)),
+                        format!("removed: {}", edge_list(removed_ids)),
+                    ];
+                    out.push(snapshot(name, title, at, &team, &this, notes));
                 }
             }
             BaseRecord::TeamChanged { tick, lost, rejoined, added: a, removed: rm, epoch, .. } => {
                 changes += 1;
                 let name = format!("snapshot-team-change-{changes}-tick-{tick}.png");
-                (added, removed) = (edges0(a, n), edges0(rm, n));
-                changed_by = Some(format!("team change {changes}"));
-                if let Some((t, poses)) = lookup(*tick, &name, &mut skipped) {
-                    out.push(Snapshot {
-                        file_name: name,
-                        title: format!("Team change {changes} — tick {t} (t = {:.2} s)", t as f64 * dt),
-                        tick: t,
-                        poses,
-                        team: team.clone(),
-                        added: added.clone(),
-                        removed: removed.clone(),
-                        changed_by: changed_by.clone(),
-                        notes: vec![format!("lost: {}", ids(lost)), format!("rejoined: {}", ids(rejoined)), format!("epoch {epoch}"), format!("added: {}", edge_list(a)), format!("removed: {}", edge_list(rm))],
-                    });
+                latest = LatestChange { added: edges0(a, n), removed: edges0(rm, n), by: Some(format!("team change {changes}")) };
+                if let Some(at) = lookup(*tick, &name, &mut skipped) {
+                    let title = format!("Team change {changes} — tick {} (t = {:.2} s)", at.0, at.0 as f64 * dt);
+                    let notes = vec![format!("lost: {}", ids(lost)), format!("rejoined: {}", ids(rejoined)), format!("epoch {epoch}"), format!("added: {}", edge_list(a)), format!("removed: {}", edge_list(rm))];
+                    out.push(snapshot(name, title, at, &team, &latest, notes));
                 }
             }
             BaseRecord::Assembled { epoch, tick } => {
                 let name = format!("snapshot-assembled-epoch-{epoch}-tick-{tick}.png");
-                if let Some((t, poses)) = lookup(*tick, &name, &mut skipped) {
-                    out.push(Snapshot {
-                        file_name: name,
-                        title: format!("Assembled — the graph of epoch {epoch} realised at tick {t} (t = {:.2} s)", t as f64 * dt),
-                        tick: t,
-                        poses,
-                        team: team.clone(),
-                        added: added.clone(),
-                        removed: removed.clone(),
-                        changed_by: changed_by.clone(),
-                        notes: vec![format!("every desired edge of epoch {epoch} within Δ")],
-                    });
+                if let Some(at) = lookup(*tick, &name, &mut skipped) {
+                    let title = format!("Assembled — the graph of epoch {epoch} realised at tick {} (t = {:.2} s)", at.0, at.0 as f64 * dt);
+                    out.push(snapshot(name, title, at, &team, &latest, vec![format!("every desired edge of epoch {epoch} within Δ")]));
                 }
             }
         }
     }
     match poses_at.iter().next_back() {
-        Some((&t, poses)) if poses.len() == n => out.push(Snapshot {
-            file_name: "snapshot-end.png".into(),
-            title: format!("End — tick {t} (t = {:.2} s)", t as f64 * dt),
-            tick: t,
-            poses: poses.to_vec(),
-            team: team.clone(),
-            added,
-            removed,
-            changed_by,
-            notes: vec![format!("{faults} faults, {changes} team changes")],
-        }),
+        Some((&t, poses)) if poses.len() == n => {
+            let title = format!("End — tick {t} (t = {:.2} s)", t as f64 * dt);
+            out.push(snapshot("snapshot-end.png".into(), title, (t, poses.to_vec()), &team, &latest, vec![format!("{faults} faults, {changes} team changes")]));
+        }
         Some((&t, poses)) => skipped.push(format!("snapshot-end.png not drawn: the world record of tick {t} has {} poses for {n} robots", poses.len())),
         None => skipped.push("snapshot-end.png not drawn: the run has no world record".into()),
     }
