@@ -59,7 +59,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let statuses_in = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let reports_in = Inbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in, &reports_in])?;
+    // Reports need no wake-up: an agent sends them before its status, so they are queued by
+    // the time the station has every status of the tick.
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in])?;
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let mut records = JsonlWriter::append(&records_path)?;
     let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {

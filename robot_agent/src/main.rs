@@ -71,7 +71,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &shares_in, &graphs_in, &acks_in])?;
+    // Woken only by what a tick waits for. Graphs and acks are drained on those wake-ups: the
+    // graph in force for tick t is published before WorldTick(t) (the world waits for it), and
+    // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
+    // skip the wake-up syscall.
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &shares_in])?;
     let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
     let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
     restore_after_restart(&mut core, &records_path, &state_path);
