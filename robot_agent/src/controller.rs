@@ -1,8 +1,10 @@
 //! The FCBF controller of eq. (minQP2): each robot picks the minimum-norm single-integrator
 //! velocity of its projection point that assembles its edges of the commanded graph in finite
 //! time (its half share of eq. (admissibleInputs)), subject to Robotarium-style safety
-//! barriers (inter-robot distance, arena walls) and an octagonal speed limit. The QP is solved
-//! with clarabel; the single-integrator velocity is then mapped to unicycle commands.
+//! barriers (inter-robot distance, arena walls) and an octagonal speed limit. The 2-variable QP
+//! is solved exactly (`min_norm_point`); when the rows admit no velocity, the relaxed QP with
+//! slacks on the connectivity rows is solved with clarabel. The single-integrator velocity is
+//! then mapped to unicycle commands.
 //!
 //! All positions used here are projection points `p + d [cos θ, sin θ]`, so `delta` and
 //! `safety_radius` are distances between projection points.
@@ -213,8 +215,8 @@ impl FcbfController {
         self.rows.extend(wall_rows(&self.params, x_me));
         self.rows.extend(speed_rows(self.params.v_max));
 
-        let outcome = match solve_qp(&self.rows, None) {
-            Some((u, _)) => ControlOutcome {
+        let outcome = match min_norm_point(&self.rows) {
+            Some(u) => ControlOutcome {
                 u,
                 mode: ControlMode::Nominal,
                 max_slack: 0.0,
@@ -342,6 +344,44 @@ fn speed_rows(v_max: f64) -> impl Iterator<Item = Row> {
             kind: RowKind::Hard,
         }
     })
+}
+
+/// Relative tolerance of the feasibility test in [`min_norm_point`]:
+/// `aᵀu − b ≤ tol · max(‖a‖‖u‖, |b|, 1)`.
+const FEASIBILITY_TOLERANCE: f64 = 1e-9;
+
+/// The nominal QP, min ‖u‖² subject to the rows, solved exactly in the plane: the optimum is
+/// the origin, the projection of the origin onto one row's line, or the meeting point of two
+/// rows' lines (the face of the polygon it lies on has dimension 2, 1 or 0), so the feasible
+/// candidate of least norm is the optimum. `None` when no candidate is feasible (the rows
+/// admit no u). Profiling showed clarabel's interior-point solve, set up afresh every tick, was
+/// a third of an agent's CPU time for this 2-variable problem; clarabel still solves the
+/// slack problem and checks this one in the tests.
+fn min_norm_point(rows: &[Row]) -> Option<[f64; 2]> {
+    let feasible = |u: [f64; 2]| {
+        rows.iter().all(|r| {
+            let scale = (r.a[0].hypot(r.a[1]) * u[0].hypot(u[1])).max(r.b.abs()).max(1.0);
+            r.a[0] * u[0] + r.a[1] * u[1] - r.b <= FEASIBILITY_TOLERANCE * scale
+        })
+    };
+    let mut candidates: Vec<[f64; 2]> = Vec::with_capacity(1 + rows.len() * (rows.len() + 1) / 2);
+    candidates.push([0.0, 0.0]);
+    for (i, r) in rows.iter().enumerate() {
+        let norm2 = r.a[0] * r.a[0] + r.a[1] * r.a[1];
+        if norm2 > f64::MIN_POSITIVE {
+            candidates.push([r.a[0] * r.b / norm2, r.a[1] * r.b / norm2]);
+        }
+        for q in &rows[i + 1..] {
+            let det = r.a[0] * q.a[1] - r.a[1] * q.a[0];
+            // Parallel lines meet nowhere (or everywhere: then a projection covers them).
+            if det.abs() > 1e-12 * norm2.sqrt() * q.a[0].hypot(q.a[1]) {
+                candidates.push([(r.b * q.a[1] - q.b * r.a[1]) / det, (r.a[0] * q.b - q.a[0] * r.b) / det]);
+            }
+        }
+    }
+    candidates.retain(|u| u[0].is_finite() && u[1].is_finite());
+    candidates.sort_by(|u, v| (u[0] * u[0] + u[1] * u[1]).total_cmp(&(v[0] * v[0] + v[1] * v[1])));
+    candidates.into_iter().find(|&u| feasible(u))
 }
 
 /// Solves min ‖u‖² (+ w Σ s² when `slack_weight` is given, one s ≥ 0 per FCBF row) subject

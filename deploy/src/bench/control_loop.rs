@@ -443,7 +443,7 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
         }
     }
     out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples)?);
-    out.push(piece(n, "FCBF QP (clarabel)", "per agent", &qp_samples)?);
+    out.push(piece(n, "FCBF controller (QP)", "per agent", &qp_samples)?);
     out.push(piece(n, "agent finish_tick (KF + QP + Gramians/OHO)", "per agent", &tick_samples)?);
     let rows = Percentiles::of(&rows_seen).ok_or_else(|| BenchError::Missing("no measurement rows".into()))?;
     out.push(PieceRow { robots: n, piece: "measurement rows fused per agent (count)", scope: "per agent", p50_us: rows.p50, p90_us: rows.p90, mean_us: rows.mean });
@@ -733,7 +733,7 @@ mod tests {
             piece("WorldTick fan-out (1 → N, copied)", f64::NAN),
             piece("measurement fan-out (N → N)", f64::NAN),
             piece("Kalman predict + update", 20.0),
-            piece("FCBF QP (clarabel)", 60.0),
+            piece("FCBF controller (QP)", 60.0),
             piece("agent finish_tick (KF + QP + Gramians/OHO)", 100.0),
         ];
         let line = tick_breakdown(&[], &pieces, 64, 2);

@@ -659,3 +659,42 @@ fn unicycle_robots_assemble_an_edge_through_the_mapping() {
     }
     assert!(formed_at.is_some(), "edge never assembled: {poses:?}");
 }
+
+#[test]
+fn exact_min_norm_point_matches_clarabel_on_random_polygons() {
+    // Independent method: clarabel's interior-point QP on the same rows. Random half-planes
+    // (some through, some away from the origin, some making the set empty) inside the speed
+    // octagon, as the controller builds them.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (mut solved, mut empty, mut at_origin) = (0, 0, 0);
+    for case in 0..2000 {
+        let mut rows: Vec<Row> = speed_rows(0.2).collect();
+        for _ in 0..rng.gen_range(1..12) {
+            let angle: f64 = rng.gen_range(0.0..2.0 * PI);
+            let scale: f64 = rng.gen_range(0.1..50.0);
+            rows.push(Row { a: [scale * angle.cos(), scale * angle.sin()], b: scale * rng.gen_range(-0.25..0.1), kind: RowKind::Hard });
+        }
+        let exact = min_norm_point(&rows);
+        let reference = solve_qp(&rows, None).map(|(u, _)| u);
+        match (exact, reference) {
+            (Some(u), Some(v)) => {
+                // Clarabel stops at gap and feasibility 1e-8: ‖u‖² within ~1e-8 of the optimum,
+                // hence (‖u‖² is 2-strongly convex) u within ~1e-4 of it; the exact point is
+                // feasible by construction.
+                let diff = (u[0] - v[0]).hypot(u[1] - v[1]);
+                let (nu, nv) = (u[0] * u[0] + u[1] * u[1], v[0] * v[0] + v[1] * v[1]);
+                assert!(diff < 1e-4 && (nu - nv).abs() < 1e-7, "case {case}: exact {u:?}, clarabel {v:?}");
+                assert!(rows.iter().all(|r| r.a[0] * u[0] + r.a[1] * u[1] - r.b <= 1e-7 * (1.0 + r.a[0].hypot(r.a[1]))), "case {case}: {u:?} infeasible");
+                solved += 1;
+                if u == [0.0, 0.0] {
+                    at_origin += 1;
+                }
+            }
+            (None, None) => empty += 1,
+            (u, v) => panic!("case {case}: exact {u:?}, clarabel {v:?} on {rows:?}"),
+        }
+    }
+    // The sample covers every kind of answer.
+    assert!(solved > 200 && empty > 200 && at_origin > 20, "solved {solved}, empty {empty}, at the origin {at_origin}");
+}
