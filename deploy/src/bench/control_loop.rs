@@ -37,8 +37,9 @@ use team_model::Scenario;
 
 /// Team sizes of a full run.
 pub const DEFAULT_ROBOTS: [usize; 4] = [9, 16, 32, 64];
-/// Lockstep ticks per team size (full / quick).
-pub const DEFAULT_TICKS: u64 = 500;
+/// Lockstep ticks per team size (full / quick). 2000: with 500, start-up transients and the
+/// machine's occasional stalls moved the 9-robot rate by a quarter between runs.
+pub const DEFAULT_TICKS: u64 = 2000;
 pub const QUICK_TICKS: u64 = 60;
 /// Realtime ticks (full: 10 s at 30 Hz / quick: 1 s).
 pub const DEFAULT_REALTIME_TICKS: u64 = 300;
@@ -68,7 +69,7 @@ pub struct LoopBenchArgs {
     /// Team sizes, comma-separated (default 9,16,32,64; quick 9).
     #[arg(long, value_delimiter = ',')]
     pub robots: Vec<usize>,
-    /// Lockstep ticks per team size (default 500, quick 60).
+    /// Lockstep ticks per team size (default 2000, quick 60).
     #[arg(long)]
     pub ticks: Option<u64>,
     /// Realtime ticks of the smallest team (default 300 = 10 s, quick 30).
@@ -664,7 +665,7 @@ fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize)
     if let Some(r) = rows.iter().find(|r| r.robots == n && r.mode == "lockstep") {
         let agents_cpu = r.cpu_us_per_agent_tick * nf;
         line.push_str(&format!(
-            "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU is messaging (publish, notify, wake-ups, receive, validation) and bookkeeping, and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)",
+            "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU goes beyond finish_tick as timed alone (messaging: publish, notify, wake-ups, receive, validation; and computing on caches the other processes evicted), and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)",
             r.ticks_per_s,
             100.0 * (1.0 - whole / r.cpu_us_per_agent_tick).max(0.0),
             n + 2
