@@ -10,6 +10,7 @@ use crate::controller::{
     projection_point, si_to_unicycle, Arena, ControlMode, FcbfController, FcbfParams, UnicycleLimits,
 };
 use crate::estimator::KalmanFilter;
+use std::collections::HashMap;
 use nalgebra::{DMatrix, DVector};
 use team_model::graph::{bits, distance};
 use team_model::linalg::{lambda_min, stack_rows};
@@ -108,7 +109,13 @@ pub struct AgentCore {
     in_force: GraphInForce,
     last_tick: Option<u64>,
     qp_fallbacks: u64,
+    /// λ_min(O_i) by the count of each sensor type fused: the set of fused sensors changes
+    /// rarely, and the eigenvalue solve was a fifth of `finish_tick`.
+    lambda_min_by_counts: HashMap<Vec<u32>, f64>,
 }
+
+/// Entries of the λ_min cache before it is cleared (a team sees a handful of sensor counts).
+const LAMBDA_CACHE_CAPACITY: usize = 1024;
 
 impl AgentCore {
     /// The agent of robot `me` (0-based) in scenario `s`, starting from the scenario's graph.
@@ -147,6 +154,7 @@ impl AgentCore {
             in_force: GraphInForce { epoch: 0, graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive: all_robots(count) },
             last_tick: None,
             qp_fallbacks: 0,
+            lambda_min_by_counts: HashMap::new(),
         })
     }
 
@@ -293,7 +301,10 @@ impl AgentCore {
         self.last_tick = Some(tick);
 
         let mut fused_set = own.sensors;
-        let mut gram = self.model.robot_gramian(own.sensors);
+        let mut counts = vec![0u32; self.model.sensor_count()];
+        let sensor_types = counts.len();
+        let mut count = |sensors: SensorSet| set_members(sensors).filter(|&k| k < sensor_types).for_each(|k| counts[k] += 1);
+        count(own.sensors);
         let mut heard = 1u128 << self.me;
         let mut blocks: Vec<&DMatrix<f64>> = Vec::new();
         let mut z = Vec::new();
@@ -304,7 +315,7 @@ impl AgentCore {
             if r.robot != self.me {
                 heard |= 1u128 << r.robot;
                 fused_set |= r.sensors;
-                gram += self.model.robot_gramian(r.sensors);
+                count(r.sensors);
             }
             for k in set_members(r.sensors) {
                 blocks.push(self.model.sensor_matrix(k));
@@ -336,7 +347,23 @@ impl AgentCore {
                 reports.push(p.report);
             }
         }
-        TickOutcome { v, omega, mode, oho, lambda_min: lambda_min(&gram), neighbours_heard: heard & !(1u128 << self.me), reports }
+        let lambda_min = self.fused_lambda_min(counts);
+        TickOutcome { v, omega, mode, oho, lambda_min, neighbours_heard: heard & !(1u128 << self.me), reports }
+    }
+
+    /// λ_min of O_i = Σ_k counts[k] Θ_k, the Gramian of the sensors fused (cached).
+    fn fused_lambda_min(&mut self, counts: Vec<u32>) -> f64 {
+        if let Some(&l) = self.lambda_min_by_counts.get(&counts) {
+            return l;
+        }
+        let n = self.model.state_dim();
+        let gram = counts.iter().enumerate().fold(DMatrix::zeros(n, n), |acc, (k, &c)| acc + self.model.robot_gramian(1 << k) * c as f64);
+        let l = lambda_min(&gram);
+        if self.lambda_min_by_counts.len() >= LAMBDA_CACHE_CAPACITY {
+            self.lambda_min_by_counts.clear();
+        }
+        self.lambda_min_by_counts.insert(counts, l);
+        l
     }
 }
 
@@ -392,6 +419,27 @@ mod tests {
         assert_eq!(a.fused_neighbours(&poses), vec![0, 6, 8]);
         poses[6] = [-1.5, -0.9, 0.0]; // robot 7 drives out of range
         assert_eq!(a.fused_neighbours(&poses), vec![0, 8]);
+    }
+
+    #[test]
+    fn lambda_min_is_that_of_the_fused_robots_gramians_every_tick() {
+        // Independent computation: the sum of each fused robot's Gramian over its sensor set,
+        // as eq. (one_hop_obser_gram_cnstrct) builds O_i; the cached value must stay equal.
+        let s = paper();
+        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensors 1, 2
+        let poses = s.initial_poses();
+        let robot7 = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 5] };
+        let robot9 = Rows { robot: 8, sensors: 0b11, values: vec![1.0; 10] };
+        let expected = |sets: &[SensorSet]| lambda_min(&sets.iter().fold(DMatrix::zeros(15, 15), |acc, &set| acc + s.team.robot_gramian(set)));
+        for t in 0..3 {
+            let own = a.observe_own(t, 0b11, &[0.0; 10]);
+            let got = a.finish_tick(t, &poses, &own, &[robot7.clone(), robot9.clone()]).lambda_min;
+            let want = expected(&[0b11, 1 << 3, 0b11]);
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "tick {t}: {got} vs {want}");
+        }
+        let own = a.observe_own(3, 0b11, &[0.0; 10]);
+        let alone = a.finish_tick(3, &poses, &own, &[]).lambda_min;
+        assert!((alone - expected(&[0b11])).abs() <= 1e-12, "{alone}");
     }
 
     #[test]
