@@ -71,7 +71,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     drop(startup_waiter);
     let statuses_stats = statuses.stats();
     drop(statuses);
-    let waiter = Waiter::new(&waitset, &[&commands, &graphs])?;
+    // Woken once a tick, by the base station's graph: it decides a tick only with every alive
+    // robot's status, and a robot sends its command before its status, so the commands are
+    // queued by then (a late one is found on the next look, at most 25 ms later).
+    let waiter = Waiter::new(&waitset, &[&graphs])?;
     match end {
         WaitEnd::Ready => info!("all {n} agents and the base station are up"),
         WaitEnd::Terminate => return Ok(()),
