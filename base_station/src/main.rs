@@ -7,7 +7,7 @@ use base_station::station::{Fault, StationCore};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -92,9 +92,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let everyone: u128 = if n >= 128 { u128::MAX } else { (1u128 << n) - 1 };
     let mut deadline_misses = 0u64;
     let mut last_seen = vec![Instant::now(); n];
+    let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
-        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
+        let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // Late subscribers (a restarted agent) get the last graph from the history.
             let _ = graph_out.update_connections();
             ticks_in.drain(&ctx, |t| {
@@ -127,7 +128,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
-            let end = waiter.wait_until(Instant::now() + shell.deadline(), || {
+            let end = waiter.wait_until_paced(Instant::now() + shell.deadline(), &mut status_pace, || {
                 statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
                 answered & everyone & alive == everyone & alive
             })?;

@@ -34,12 +34,12 @@ pub use messages::{
     SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth,
 };
 pub use services::{
-    Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PrefixError, PubSubQos,
+    Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,
     ServiceNames, event_qos, iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
     validate_run_prefix,
 };
 pub use transport::{
-    CleanupReport, EventService, Inbox, InboxStats, IpcError, Outbox, PubSubService,
+    CleanupReport, EventService, Inbox, InboxStats, IpcError, Outbox, PubSubService, SenderInboxes,
     cleanup_stale_resources, create_node, open_event, open_publish_subscribe,
 };
 pub use validate::{

@@ -203,8 +203,12 @@ impl WakeupSource for Listener<ipc::Service> {
 /// NOTIFIED; if the listener's `try_wait` reset the state and emptied the socket in between, the
 /// state stays NOTIFIED with no datagram, the WaitSet never fires again, and every later notifier
 /// sees NOTIFIED and sends nothing, until the listener's next `try_wait`. So a wait that timed
-/// out sweeps all sources, with timeouts growing from [`SWEEP_SLICE_MIN`] to [`WAIT_SLICE`]
-/// after activity: a stuck source costs about a millisecond, and an idle process wakes rarely.
+/// out sweeps all sources, with timeouts growing from a first slice to [`WAIT_SLICE`] after
+/// activity. The first slice is [`SWEEP_SLICE_MIN`], or, for a wait with a [`WaitPace`], 1.5× the
+/// typical duration of that wait: a stuck source then costs half a typical wait, and a process
+/// waiting its usual time is not woken early. (With 64 agents on 2 cores a tick takes ~15 ms,
+/// and 1 ms first slices woke every agent four or five times a tick for nothing: a third of the
+/// loop's rate.)
 pub struct Waiter<'a> {
     waitset: &'a WaitSet<ipc::Service>,
     attached: Vec<(WaitSetGuard<'a, 'a, ipc::Service>, &'a dyn WakeupSource)>,
@@ -212,6 +216,34 @@ pub struct Waiter<'a> {
 
 /// The first timeout of a wait (and after each event), after which all sources are swept.
 pub const SWEEP_SLICE_MIN: Duration = Duration::from_millis(1);
+
+/// How long one recurring wait of a loop (e.g. an agent waiting for the next tick) usually
+/// takes: an exponential moving average (weight 1/8) of its past durations. It sets when a
+/// [`Waiter`] first sweeps for stuck listeners (see there).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WaitPace {
+    typical: Option<Duration>,
+}
+
+impl WaitPace {
+    /// The first sweep timeout: 1.5× the typical wait, within [`SWEEP_SLICE_MIN`]..=[`WAIT_SLICE`].
+    pub fn first_slice(&self) -> Duration {
+        self.typical.map_or(SWEEP_SLICE_MIN, |t| t * 3 / 2).clamp(SWEEP_SLICE_MIN, WAIT_SLICE)
+    }
+
+    /// Adds the duration of one completed wait.
+    pub fn record(&mut self, waited: Duration) {
+        self.typical = Some(match self.typical {
+            None => waited,
+            Some(t) => (t * 7 + waited) / 8,
+        });
+    }
+
+    /// The typical wait so far (`None` before the first).
+    pub fn typical(&self) -> Option<Duration> {
+        self.typical
+    }
+}
 
 impl<'a> Waiter<'a> {
     /// Attaches every source's listener to `waitset`.
@@ -238,11 +270,20 @@ impl<'a> Waiter<'a> {
     /// Blocks until `ready()` holds, `deadline` passes or a termination signal arrives.
     /// `ready` is called first, after every wake-up and at least every `WAIT_SLICE`; it should
     /// drain the inboxes it looks at.
-    pub fn wait_until(&self, deadline: Instant, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
-        let mut slice = SWEEP_SLICE_MIN;
-        let mut last_sweep = Instant::now();
+    pub fn wait_until(&self, deadline: Instant, ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
+        self.wait_until_paced(deadline, &mut WaitPace::default(), ready)
+    }
+
+    /// Like [`Self::wait_until`], for a recurring wait of typical duration `pace`, which this
+    /// wait updates when `ready()` comes to hold.
+    pub fn wait_until_paced(&self, deadline: Instant, pace: &mut WaitPace, mut ready: impl FnMut() -> bool) -> Result<WaitEnd, IpcError> {
+        let first_slice = pace.first_slice();
+        let mut slice = first_slice;
+        let started = Instant::now();
+        let mut last_sweep = started;
         loop {
             if ready() {
+                pace.record(started.elapsed());
                 return Ok(WaitEnd::Ready);
             }
             let now = Instant::now();
@@ -272,7 +313,7 @@ impl<'a> Waiter<'a> {
                 self.sweep();
                 last_sweep = Instant::now();
             }
-            slice = if fired { SWEEP_SLICE_MIN } else { (slice * 2).min(WAIT_SLICE) };
+            slice = if fired { first_slice } else { (slice * 2).min(WAIT_SLICE) };
         }
     }
 }
@@ -292,4 +333,28 @@ pub fn exit_code<E: std::fmt::Display>(who: &str, result: Result<(), E>) -> std:
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())).with_target(false).try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wait_pace_starts_at_the_minimum_and_follows_the_typical_wait() {
+        let mut pace = WaitPace::default();
+        assert_eq!(pace.first_slice(), SWEEP_SLICE_MIN);
+        pace.record(Duration::from_millis(8));
+        assert_eq!(pace.typical(), Some(Duration::from_millis(8)));
+        assert_eq!(pace.first_slice(), Duration::from_millis(12));
+        // Moving average: (7 · 8 ms + 16 ms) / 8 = 9 ms.
+        pace.record(Duration::from_millis(16));
+        assert_eq!(pace.typical(), Some(Duration::from_millis(9)));
+        // Short waits keep the first sweep at the minimum, long ones at WAIT_SLICE at most.
+        let mut short = WaitPace::default();
+        short.record(Duration::from_micros(100));
+        assert_eq!(short.first_slice(), SWEEP_SLICE_MIN);
+        let mut long = WaitPace::default();
+        long.record(Duration::from_secs(1));
+        assert_eq!(long.first_slice(), WAIT_SLICE);
+    }
 }

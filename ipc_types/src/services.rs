@@ -22,7 +22,8 @@ pub enum Channel {
     WorldTruth,
     /// [`VelocityCommand`]: agents -> world.
     AgentCommand,
-    /// [`SharedMeasurement`]: agents -> agents.
+    /// [`SharedMeasurement`]: agents -> agents, one publish/subscribe service per sending robot
+    /// (see [`Channel::per_sender`]).
     AgentMeasurement,
     /// [`AgentStatus`]: agents -> everyone.
     AgentStatus,
@@ -64,6 +65,16 @@ impl Channel {
     const fn index(self) -> usize {
         self as usize
     }
+
+    /// Whether each sending robot has its own publish/subscribe service
+    /// (`<channel path>/robot-<index>`), so that a receiver connects only to the senders it
+    /// needs; the paired event service is still one for the channel. A robot fuses the
+    /// measurements of its few graph neighbours: with one service for the team, every agent was
+    /// connected to every publisher, received every robot's measurement and each receive scanned
+    /// all N connections (O(N²) per agent and tick, the largest item in a 64-robot profile).
+    pub const fn per_sender(self) -> bool {
+        matches!(self, Channel::AgentMeasurement)
+    }
 }
 
 /// A wire message and the one channel that carries it.
@@ -78,6 +89,18 @@ macro_rules! message_channel {
     ($($ty:ident => $channel:ident),+ $(,)?) => {
         $(impl Message for $ty { const CHANNEL: Channel = Channel::$channel; })+
     };
+}
+
+/// A message of a [`Channel::per_sender`] channel: it names the robot whose service carries it.
+pub trait PerSenderMessage: Message {
+    /// The sending robot's index (0-based).
+    fn sender(&self) -> u32;
+}
+
+impl PerSenderMessage for SharedMeasurement {
+    fn sender(&self) -> u32 {
+        self.robot
+    }
 }
 
 message_channel!(
@@ -176,9 +199,17 @@ impl ServiceNames {
         &self.prefix
     }
 
-    /// Publish/subscribe service of `channel`.
+    /// Publish/subscribe service of `channel` (for a [`Channel::per_sender`] channel, the
+    /// common stem of its senders' services, which is never opened itself).
     pub fn publish_subscribe(&self, channel: Channel) -> &ServiceName {
         &self.publish_subscribe[channel.index()]
+    }
+
+    /// Publish/subscribe service of robot index `robot` on a [`Channel::per_sender`] channel:
+    /// `resmon/<prefix>/<channel path>/robot-<robot>`.
+    pub fn sender_publish_subscribe(&self, channel: Channel, robot: usize) -> Result<ServiceName, PrefixError> {
+        let text = format!("{}/robot-{robot}", self.publish_subscribe(channel).as_str());
+        ServiceName::new(&text).map_err(|_| PrefixError::TooLong { prefix: self.prefix.clone(), len: text.len() })
     }
 
     /// Event service paired with `channel`.
@@ -254,8 +285,10 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         Channel::WorldTick => (FEW_PORTS, many, 1, TICK_BACKLOG),
         Channel::WorldTruth => (FEW_PORTS, FEW_PORTS, 0, TICK_BACKLOG),
         Channel::AgentCommand => (many, many, 0, TICK_BACKLOG),
-        // ... and each neighbour's latest measurement, which it needs for that tick.
-        Channel::AgentMeasurement => (many, many, 1, TICK_BACKLOG),
+        // ... and each neighbour's latest measurement, which it needs for that tick. One service
+        // per sending robot: its publisher (plus a restarted one and tools), every robot that may
+        // become its neighbour, and tools.
+        Channel::AgentMeasurement => (FEW_PORTS, many, 1, TICK_BACKLOG),
         // Read by the world, the base station and tools (recorder, live view, chaos monitor),
         // never by agents: sized for those, since every agent's publisher reserves memory for
         // each possible subscriber.
@@ -277,11 +310,12 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
 }
 
 /// QoS of the event service paired with `channel`: one notifier per publisher, one listener per
-/// subscriber.
+/// subscriber. A [`Channel::per_sender`] channel has one event service for all its senders.
 pub fn event_qos(channel: Channel, robot_count: u32) -> EventQos {
     let q = pubsub_qos(channel, robot_count);
+    let senders = if channel.per_sender() { (robot_count as usize).clamp(1, MAX_ROBOTS) + EXTRA_PORTS } else { q.max_publishers };
     EventQos {
-        max_notifiers: q.max_publishers,
+        max_notifiers: senders,
         max_listeners: q.max_subscribers,
         max_nodes: q.max_nodes,
         event_id_max_value: EVENT_ID_MAX_VALUE,

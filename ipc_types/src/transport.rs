@@ -3,6 +3,7 @@
 
 use core::cell::RefCell;
 use core::fmt::Debug;
+use std::collections::BTreeMap;
 use std::error::Error as StdError;
 
 use iceoryx2::config::Config;
@@ -22,7 +23,9 @@ use iceoryx2::service::port_factory::{
 };
 
 use crate::PROTOCOL_VERSION;
-use crate::services::{EventQos, Message, PubSubQos, ServiceNames, event_qos, pubsub_qos};
+use crate::services::{
+    Channel, EventQos, Message, PerSenderMessage, PubSubQos, ServiceNames, event_qos, pubsub_qos,
+};
 use crate::validate::{InvalidMessage, ValidationContext};
 
 /// An iceoryx2 failure, with the service and operation it happened in.
@@ -61,6 +64,12 @@ pub enum IpcError {
         #[source]
         source: Box<dyn StdError + Send + Sync>,
     },
+    /// A [`Channel::per_sender`] channel was opened without naming the sending robot.
+    #[error(
+        "channel `{channel}` has one service per sending robot: publish with \
+         Outbox::create_for_robot and receive with SenderInboxes"
+    )]
+    SenderRequired { channel: &'static str },
     /// [`Outbox::send`] refused a message that would be rejected by every receiver.
     #[error("refusing to send an invalid {type_name} on `{service}`: {source}")]
     InvalidOutgoing {
@@ -276,7 +285,27 @@ impl<T: Message> Outbox<T> {
         names: &ServiceNames,
         ctx: &ValidationContext,
     ) -> Result<Self, IpcError> {
-        let name = *names.publish_subscribe(T::CHANNEL);
+        Self::create_with(node, names, ctx, None)
+    }
+
+    /// Like [`Self::create`], for robot index `robot`: on a [`Channel::per_sender`] channel it
+    /// publishes on the robot's own service; on any other channel it is [`Self::create`].
+    pub fn create_for_robot(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+        robot: usize,
+    ) -> Result<Self, IpcError> {
+        Self::create_with(node, names, ctx, Some(robot))
+    }
+
+    fn create_with(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        ctx: &ValidationContext,
+        robot: Option<usize>,
+    ) -> Result<Self, IpcError> {
+        let name = data_service_name(names, T::CHANNEL, robot)?;
         let service =
             open_publish_subscribe::<T>(node, &name, &pubsub_qos(T::CHANNEL, ctx.robot_count()))?;
         let publisher = service
@@ -313,8 +342,10 @@ impl<T: Message> Outbox<T> {
     /// Like [`Self::send`], but wakes only the robots in `robots` (bit i = robot index i) among
     /// the listeners of robots (see [`Inbox::create_for_robot`]); every other listener
     /// (recorder, tools) is woken as usual. The sample reaches every subscriber all the same:
-    /// a robot not woken finds it at its next look. With every measurement waking every robot,
-    /// a tick cost O(N²) wake-ups; a robot only needs those of its neighbours.
+    /// a robot not woken finds it at its next look. On a [`Channel::per_sender`] channel the
+    /// subscribers are the robots that follow this one, but they share the channel's event
+    /// service with everyone. With every measurement waking every robot, a tick cost O(N²)
+    /// wake-ups; a robot only needs those of its neighbours.
     pub fn send_to(&mut self, msg: &T, robots: u128) -> Result<usize, IpcError> {
         let reached = self.publish(msg)?;
         let mut failure = None;
@@ -466,25 +497,15 @@ impl<T: Message> Inbox<T> {
         ctx: &ValidationContext,
         robot: Option<usize>,
     ) -> Result<Self, IpcError> {
-        let name = *names.publish_subscribe(T::CHANNEL);
+        let name = data_service_name(names, T::CHANNEL, None)?;
         let qos = pubsub_qos(T::CHANNEL, ctx.robot_count());
         let service = open_publish_subscribe::<T>(node, &name, &qos)?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(IpcError::service(&name, "create subscriber"))?;
-        let event_name = *names.event(T::CHANNEL);
-        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
-        let mut builder = event.listener_builder();
-        if let Some(robot) = robot {
-            let port = PortName::new(&robot_listener_name(robot)).map_err(IpcError::service(&event_name, "name listener"))?;
-            builder = builder.name(&port);
-        }
-        let listener = builder
-            .create()
-            .map_err(IpcError::service(&event_name, "create listener"))?;
-        // Everything that can be queued at once: every publisher's full queue.
-        let max_per_drain = qos.max_publishers * qos.subscriber_max_buffer_size + qos.history_size;
+        let (event, listener) = create_listener(node, names, ctx, T::CHANNEL, robot)?;
+        let max_per_drain = max_per_drain(&qos);
         Ok(Self {
             name,
             _service: service,
@@ -510,30 +531,7 @@ impl<T: Message> Inbox<T> {
     /// attached to a WaitSet.
     pub fn drain<F: FnMut(&T)>(&self, ctx: &ValidationContext, mut on_message: F) -> usize {
         let mut round = InboxStats::default();
-        for _ in 0..self.max_per_drain {
-            match self.subscriber.receive() {
-                Ok(Some(sample)) => {
-                    round.received += 1;
-                    let msg: &T = sample.payload();
-                    match msg.validate(ctx) {
-                        Ok(()) => {
-                            on_message(msg);
-                            round.delivered += 1;
-                        }
-                        Err(e) => {
-                            round.invalid += 1;
-                            round.last_invalid = Some(e);
-                        }
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    round.receive_errors += 1;
-                    round.last_receive_error = Some(format!("receive: {e:?}"));
-                    break;
-                }
-            }
-        }
+        drain_subscriber(&self.subscriber, self.max_per_drain, &mut round, |msg: &T| msg.validate(ctx), &mut on_message);
         let delivered = round.delivered as usize;
         self.stats.borrow_mut().add(round);
         delivered
@@ -564,10 +562,212 @@ impl<T: Message> crate::runtime::WakeupSource for Inbox<T> {
     }
 
     fn consume_wakeups(&self) {
-        if let Err(e) = self.listener.try_wait(|_| {}) {
-            let mut stats = self.stats.borrow_mut();
-            stats.receive_errors += 1;
-            stats.last_receive_error = Some(format!("listener try_wait: {e:?}"));
+        consume_listener_wakeups(&self.listener, &self.stats);
+    }
+}
+
+/// A failed try_wait leaves the wake-up pending (the WaitSet reports it again); it is counted.
+fn consume_listener_wakeups(listener: &Listener<ipc::Service>, stats: &RefCell<InboxStats>) {
+    if let Err(e) = listener.try_wait(|_| {}) {
+        let mut stats = stats.borrow_mut();
+        stats.receive_errors += 1;
+        stats.last_receive_error = Some(format!("listener try_wait: {e:?}"));
+    }
+}
+
+/// The publish/subscribe service carrying `channel` (from robot `sender`, on a
+/// [`Channel::per_sender`] channel, where naming the sender is required).
+fn data_service_name(names: &ServiceNames, channel: Channel, sender: Option<usize>) -> Result<ServiceName, IpcError> {
+    match (channel.per_sender(), sender) {
+        (false, _) => Ok(*names.publish_subscribe(channel)),
+        (true, Some(robot)) => names.sender_publish_subscribe(channel, robot).map_err(|e| IpcError::Service {
+            service: names.publish_subscribe(channel).as_str().to_string(),
+            operation: "name the sender's service",
+            source: Box::new(e),
+        }),
+        (true, None) => Err(IpcError::SenderRequired { channel: channel.path() }),
+    }
+}
+
+/// The listener on `channel`'s event service, named for robot index `robot` if given (see
+/// [`Outbox::send_to`]).
+fn create_listener(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+    ctx: &ValidationContext,
+    channel: Channel,
+    robot: Option<usize>,
+) -> Result<(EventService, Listener<ipc::Service>), IpcError> {
+    let event_name = *names.event(channel);
+    let event = open_event(node, &event_name, &event_qos(channel, ctx.robot_count()))?;
+    let mut builder = event.listener_builder();
+    if let Some(robot) = robot {
+        let port = PortName::new(&robot_listener_name(robot)).map_err(IpcError::service(&event_name, "name listener"))?;
+        builder = builder.name(&port);
+    }
+    let listener = builder.create().map_err(IpcError::service(&event_name, "create listener"))?;
+    Ok((event, listener))
+}
+
+/// Everything one subscriber can have queued at once: every publisher's full queue.
+fn max_per_drain(qos: &PubSubQos) -> usize {
+    qos.max_publishers * qos.subscriber_max_buffer_size + qos.history_size
+}
+
+/// Receives up to `max` samples from `subscriber`, hands those `accept` passes to `on_message`
+/// and counts everything in `round`. Stops at the first receive failure.
+fn drain_subscriber<T: Message>(
+    subscriber: &Subscriber<ipc::Service, T, ()>,
+    max: usize,
+    round: &mut InboxStats,
+    accept: impl Fn(&T) -> Result<(), InvalidMessage>,
+    on_message: &mut impl FnMut(&T),
+) {
+    for _ in 0..max {
+        match subscriber.receive() {
+            Ok(Some(sample)) => {
+                round.received += 1;
+                let msg: &T = sample.payload();
+                match accept(msg) {
+                    Ok(()) => {
+                        on_message(msg);
+                        round.delivered += 1;
+                    }
+                    Err(e) => {
+                        round.invalid += 1;
+                        round.last_invalid = Some(e);
+                    }
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                round.receive_errors += 1;
+                round.last_receive_error = Some(format!("receive: {e:?}"));
+                break;
+            }
         }
+    }
+}
+
+/// Receiving side of a [`Channel::per_sender`] channel: one subscriber on the service of each
+/// robot it [`follows`](Self::follow), and one listener on the channel's event service. A robot
+/// follows its graph neighbours, so it is connected to, and receives from, only those.
+pub struct SenderInboxes<T: PerSenderMessage> {
+    names: ServiceNames,
+    qos: PubSubQos,
+    robot_count: u32,
+    _event: EventService,
+    listener: Listener<ipc::Service>,
+    /// Followed robot -> its service and our subscriber on it.
+    followed: RefCell<BTreeMap<usize, (PubSubService<T>, Subscriber<ipc::Service, T, ()>)>>,
+    stats: RefCell<InboxStats>,
+}
+
+impl<T: PerSenderMessage> Debug for SenderInboxes<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("SenderInboxes")
+            .field("channel", &T::CHANNEL.path())
+            .field("following", &self.followed.borrow().keys().collect::<Vec<_>>())
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl<T: PerSenderMessage> SenderInboxes<T> {
+    /// Creates the listener of `T`'s channel; follows no robot yet. `ctx` sizes the QoS.
+    pub fn create(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext) -> Result<Self, IpcError> {
+        Self::create_with(node, names, ctx, None)
+    }
+
+    /// Like [`Self::create`], for robot index `robot`: its listener carries the robot's name, so
+    /// [`Outbox::send_to`] can wake it alone.
+    pub fn create_for_robot(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: usize) -> Result<Self, IpcError> {
+        Self::create_with(node, names, ctx, Some(robot))
+    }
+
+    fn create_with(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: Option<usize>) -> Result<Self, IpcError> {
+        let (event, listener) = create_listener(node, names, ctx, T::CHANNEL, robot)?;
+        Ok(Self {
+            names: names.clone(),
+            qos: pubsub_qos(T::CHANNEL, ctx.robot_count()),
+            robot_count: ctx.robot_count(),
+            _event: event,
+            listener,
+            followed: RefCell::new(BTreeMap::new()),
+            stats: RefCell::new(InboxStats::default()),
+        })
+    }
+
+    /// Follows exactly the robots of `robots` (bit j = robot index j, robots of the team only):
+    /// subscribes to the services of those not followed yet and drops the others. A new
+    /// subscriber gets the sender's latest sample (history) once the sender updates its
+    /// connections. Returns whether the set changed. On a failure the robots subscribed so far
+    /// stay followed, and a later call retries the rest. Not to be called from a
+    /// [`Self::drain`] callback.
+    pub fn follow(&self, node: &Node<ipc::Service>, robots: u128) -> Result<bool, IpcError> {
+        let team = if self.robot_count >= 128 { u128::MAX } else { (1u128 << self.robot_count) - 1 };
+        let wanted = robots & team;
+        if wanted == self.following() {
+            return Ok(false);
+        }
+        let mut followed = self.followed.borrow_mut();
+        followed.retain(|&j, _| wanted & (1u128 << j) != 0);
+        for j in (0..128).filter(|&j| wanted & (1u128 << j) != 0) {
+            if followed.contains_key(&j) {
+                continue;
+            }
+            let name = data_service_name(&self.names, T::CHANNEL, Some(j))?;
+            let service = open_publish_subscribe::<T>(node, &name, &self.qos)?;
+            let subscriber = service.subscriber_builder().create().map_err(IpcError::service(&name, "create subscriber"))?;
+            followed.insert(j, (service, subscriber));
+        }
+        Ok(true)
+    }
+
+    /// The robots followed (bit j = robot index j).
+    pub fn following(&self) -> u128 {
+        self.followed.borrow().keys().fold(0u128, |m, &j| m | 1u128 << j)
+    }
+
+    /// Like [`Inbox::drain`], over every followed robot's service in robot order. A sample that
+    /// names another sender than the service's robot is invalid.
+    pub fn drain<F: FnMut(&T)>(&self, ctx: &ValidationContext, on_message: F) -> usize {
+        self.drain_from(ctx, u128::MAX, on_message)
+    }
+
+    /// Like [`Self::drain`], over the followed robots in `robots` only (bit j = robot index j):
+    /// a robot waiting for the last of its neighbours need not look at the others again.
+    pub fn drain_from<F: FnMut(&T)>(&self, ctx: &ValidationContext, robots: u128, mut on_message: F) -> usize {
+        let mut round = InboxStats::default();
+        let max = max_per_drain(&self.qos);
+        for (&robot, (_, subscriber)) in self.followed.borrow().iter().filter(|&(&j, _)| robots & (1u128 << j) != 0) {
+            let accept = |msg: &T| {
+                msg.validate(ctx)?;
+                if msg.sender() as usize == robot {
+                    Ok(())
+                } else {
+                    Err(InvalidMessage::Mismatch { field: "robot".into(), value: msg.sender().into(), expected: robot as u64 })
+                }
+            };
+            drain_subscriber(subscriber, max, &mut round, accept, &mut on_message);
+        }
+        let delivered = round.delivered as usize;
+        self.stats.borrow_mut().add(round);
+        delivered
+    }
+
+    /// Counters since creation, over all followed robots (a copy).
+    pub fn stats(&self) -> InboxStats {
+        self.stats.borrow().clone()
+    }
+}
+
+impl<T: PerSenderMessage> crate::runtime::WakeupSource for SenderInboxes<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    fn consume_wakeups(&self) {
+        consume_listener_wakeups(&self.listener, &self.stats);
     }
 }

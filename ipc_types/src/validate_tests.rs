@@ -655,16 +655,19 @@ fn qos_fits_the_team() {
         assert!(q.enable_safe_overflow);
         assert!(q.subscriber_max_buffer_size >= 1 && q.subscriber_max_buffer_size > q.history_size);
         let e = event_qos(c, n);
-        assert_eq!(
-            (e.max_notifiers, e.max_listeners),
-            (q.max_publishers, q.max_subscribers)
-        );
+        // A per-sender channel's one event service has a notifier for every robot's publisher.
+        let notifiers = if c.per_sender() { n as usize + 4 } else { q.max_publishers };
+        assert!(e.max_notifiers >= notifiers, "{c:?}");
+        assert_eq!(e.max_listeners, q.max_subscribers, "{c:?}");
     }
+    // One publisher per robot's measurement service (plus a restarted one); any robot may follow.
+    let share = pubsub_qos(Channel::AgentMeasurement, n);
+    assert!(share.max_publishers >= 2 && share.max_subscribers >= n as usize + 4);
+    assert_eq!(Channel::ALL.iter().filter(|c| c.per_sender()).count(), 1);
     // Every agent may publish its status; only the world, the base station and tools read it.
     let status = pubsub_qos(Channel::AgentStatus, n);
     assert!(status.max_publishers >= n as usize + 4 && status.max_subscribers >= 6);
     for c in [
-        Channel::AgentMeasurement,
         Channel::AgentCommand,
         Channel::FaultReport,
     ] {

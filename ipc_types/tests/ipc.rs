@@ -161,7 +161,16 @@ fn every_channel_round_trips() {
     };
     let empty = meas;
     meas.set_rows(0b0011, &[9.0, 8.0, 7.0]).expect("fits");
-    round_trip(&node, &run.names, &[meas, empty]);
+    // Per-sender channel: robot 1's own service.
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    inbox.follow(&node, 0b10).expect("follow");
+    let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 1).expect("outbox");
+    for m in [&meas, &empty] {
+        assert_eq!(outbox.send(m).expect("send"), 1, "one subscriber reached");
+    }
+    let mut got = Vec::new();
+    inbox.drain(&ctx(), |m| got.push(*m));
+    assert_eq!(got, vec![meas, empty]);
 
     round_trip(
         &node,
@@ -347,9 +356,9 @@ fn other_type_name_on_a_service_is_refused_as_other_protocol() {
 fn larger_team_on_an_existing_service_is_refused_with_a_clear_error() {
     let run = new_run();
     let node = create_node(&run.config, "qos").expect("node");
-    let _small = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let _small = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
     let bigger = ValidationContext::new(ROBOTS + 5, 4, 5, 16).expect("valid");
-    let err = Outbox::<SharedMeasurement>::create(&node, &run.names, &bigger)
+    let err = Outbox::<FaultReport>::create(&node, &run.names, &bigger)
         .expect_err("must be refused");
     assert!(matches!(err, IpcError::IncompatibleQos { .. }), "{err:?}");
     assert!(err.to_string().contains("same robot_count"), "{err}");
@@ -369,7 +378,8 @@ fn invalid_node_name_is_an_error() {
 fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
     let run = new_run();
     let node = create_node(&run.config, "waiter").expect("node");
-    let inbox = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    inbox.follow(&node, 1 << 2).expect("follow robot 2");
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .expect("waitset");
@@ -387,7 +397,7 @@ fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
     let sender_names = run.names.clone();
     let sender = std::thread::spawn(move || -> Result<(), String> {
         let node = create_node(&sender_config, "sender").map_err(|e| e.to_string())?;
-        let mut outbox = Outbox::<SharedMeasurement>::create(&node, &sender_names, &ctx())
+        let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &sender_names, &ctx(), 2)
             .map_err(|e| e.to_string())?;
         outbox.send(&expected).map_err(|e| e.to_string())?;
         // Keep the publisher alive until the receiver is done (bounded, so it cannot hang).
@@ -429,24 +439,106 @@ fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
 fn send_to_wakes_only_the_named_robots_and_every_other_listener() {
     let run = new_run();
     let node = create_node(&run.config, "robots").expect("node");
-    let robots: Vec<Inbox<SharedMeasurement>> = (0..ROBOTS as usize)
-        .map(|r| Inbox::create_for_robot(&node, &run.names, &ctx(), r).expect("robot inbox"))
+    let robots: Vec<SenderInboxes<SharedMeasurement>> = (0..ROBOTS as usize)
+        .map(|r| SenderInboxes::create_for_robot(&node, &run.names, &ctx(), r).expect("robot inbox"))
         .collect();
-    let tool = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("tool inbox");
-    let mut outbox = Outbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("outbox");
+    for inbox in &robots {
+        inbox.follow(&node, 1 << 0).expect("follow robot 0");
+    }
+    let tool = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("tool inbox");
+    tool.follow(&node, u128::MAX).expect("follow everyone");
+    let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 0).expect("outbox");
     let mut msg = SharedMeasurement { robot: 0, tick: 5, ..SharedMeasurement::zeroed() };
     msg.set_rows(0b1, &[1.0]).expect("fits");
     let reached = outbox.send_to(&msg, 1u128 << 1).expect("send");
     assert_eq!(reached, ROBOTS as usize + 1, "the sample reaches every subscriber");
 
-    let woken = |inbox: &Inbox<SharedMeasurement>| inbox.listener().try_wait(|_| {}).expect("try_wait") > 0;
+    let woken = |inbox: &SenderInboxes<SharedMeasurement>| runtime::WakeupSource::listener(inbox).try_wait(|_| {}).expect("try_wait") > 0;
     assert!(!woken(&robots[0]), "robot 0 was not asked for");
     assert!(woken(&robots[1]), "robot 1 was asked for");
     assert!(!woken(&robots[2]), "robot 2 was not asked for");
     assert!(woken(&tool), "a listener that is no robot's (recorder, tools) is always woken");
-    for inbox in robots.iter().chain([&tool]) {
-        assert_eq!(inbox.drain(&ctx(), |_| {}), 1, "{} has the sample", inbox.service_name().as_str());
+    for (i, inbox) in robots.iter().chain([&tool]).enumerate() {
+        assert_eq!(inbox.drain(&ctx(), |_| {}), 1, "inbox {i} has the sample");
     }
+}
+
+#[test]
+fn sender_inboxes_receive_only_the_followed_robots() {
+    let run = new_run();
+    let node = create_node(&run.config, "followers").expect("node");
+    let mut outboxes: Vec<Outbox<SharedMeasurement>> = (0..ROBOTS as usize)
+        .map(|r| Outbox::create_for_robot(&node, &run.names, &ctx(), r).expect("outbox"))
+        .collect();
+    let inbox = SenderInboxes::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 0).expect("inbox");
+    // Bits beyond the team are ignored.
+    assert!(inbox.follow(&node, 0b10 | 1 << 100).expect("follow"));
+    assert_eq!(inbox.following(), 0b10);
+    assert!(!inbox.follow(&node, 0b10).expect("same set"), "an unchanged set is no change");
+    let send_all = |outboxes: &mut Vec<Outbox<SharedMeasurement>>, tick: u64| {
+        for (r, out) in outboxes.iter_mut().enumerate() {
+            let mut m = SharedMeasurement { robot: r as u32, tick, ..SharedMeasurement::zeroed() };
+            m.set_rows(0b1, &[r as f64]).expect("fits");
+            out.send(&m).expect("send");
+        }
+    };
+    let heard = |inbox: &SenderInboxes<SharedMeasurement>| {
+        let mut got = Vec::new();
+        inbox.drain(&ctx(), |m| got.push((m.robot, m.tick)));
+        got
+    };
+    send_all(&mut outboxes, 1);
+    assert_eq!(heard(&inbox), vec![(1, 1)], "only robot 1 is followed");
+
+    // Following robot 2 as well: its latest sample arrives from the history once its publisher
+    // updates its connections (the agents do so while they wait).
+    assert!(inbox.follow(&node, 0b110).expect("follow"));
+    for out in &mut outboxes {
+        out.update_connections().expect("update");
+    }
+    assert_eq!(heard(&inbox), vec![(2, 1)], "robot 2's history");
+    send_all(&mut outboxes, 2);
+    assert_eq!(heard(&inbox), vec![(1, 2), (2, 2)], "robots 1 and 2, in robot order");
+    send_all(&mut outboxes, 3);
+    let mut from_2 = Vec::new();
+    assert_eq!(inbox.drain_from(&ctx(), 0b101, |m| from_2.push((m.robot, m.tick))), 1);
+    assert_eq!(from_2, vec![(2, 3)], "robot 0 is not followed, robot 1 not asked for");
+    assert_eq!(heard(&inbox), vec![(1, 3)], "robot 1's sample waited in its queue");
+
+    // Dropping robot 1 disconnects from its service.
+    assert!(inbox.follow(&node, 0b100).expect("follow"));
+    send_all(&mut outboxes, 4);
+    assert_eq!(heard(&inbox), vec![(2, 4)]);
+    let stats = inbox.stats();
+    assert_eq!((stats.delivered, stats.invalid), (7, 0));
+}
+
+#[test]
+fn a_sample_naming_another_sender_than_its_service_is_invalid() {
+    let run = new_run();
+    let node = create_node(&run.config, "impostor").expect("node");
+    let mut robot_1 = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 1).expect("outbox");
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    inbox.follow(&node, 0b10).expect("follow");
+    let mut forged = SharedMeasurement { robot: 2, tick: 7, ..SharedMeasurement::zeroed() };
+    forged.set_rows(0b1, &[1.0]).expect("fits");
+    robot_1.send(&forged).expect("send");
+    assert_eq!(inbox.drain(&ctx(), |_| panic!("a forged sample was delivered")), 0);
+    let stats = inbox.stats();
+    assert_eq!((stats.received, stats.invalid), (1, 1));
+    let text = stats.last_invalid.expect("reason").to_string();
+    assert!(text.contains("`robot` = 2") && text.contains("expected 1"), "{text}");
+}
+
+#[test]
+fn a_per_sender_channel_without_a_sender_is_a_clear_error() {
+    let run = new_run();
+    let node = create_node(&run.config, "nosender").expect("node");
+    let err = Outbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect_err("refused");
+    assert!(matches!(err, IpcError::SenderRequired { channel: "agent/measurement" }), "{err:?}");
+    assert!(err.to_string().contains("one service per sending robot"), "{err}");
+    let err = Inbox::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect_err("refused");
+    assert!(err.to_string().contains("SenderInboxes"), "{err}");
 }
 
 const CHILD_ENV: &str = "RESMON_IPC_TYPES_CHILD_PREFIX";

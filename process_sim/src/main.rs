@@ -5,7 +5,7 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL};
 use process_sim::world::World;
 use std::process::ExitCode;
@@ -88,6 +88,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut truth = Box::new(WorldTruth::zeroed());
     let started = Instant::now();
     let mut tick_times_us = Vec::with_capacity(ticks as usize);
+    let mut tick_pace = WaitPace::default();
     for t in 0..ticks {
         let tick_started = Instant::now();
         let readings = world.sense();
@@ -104,7 +105,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Mode::Lockstep => Instant::now() + shell.deadline(),
             Mode::Realtime => started + period * (t as u32 + 1),
         };
-        let end = waiter.wait_until(tick_deadline, || {
+        let end = waiter.wait_until_paced(tick_deadline, &mut tick_pace, || {
             // A restarted agent gets this tick from the history.
             let _ = tick_out.update_connections();
             commands.drain(&ctx, |c| {

@@ -7,8 +7,8 @@ use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
-use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, Waiter, init_logging};
-use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
+use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, WaitPace, Waiter, init_logging};
+use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
 use recorder::schema::topic;
@@ -75,7 +75,7 @@ struct Inboxes {
     ticks: Inbox<WorldTick>,
     truth: Inbox<WorldTruth>,
     commands: Inbox<VelocityCommand>,
-    measurements: Inbox<SharedMeasurement>,
+    measurements: SenderInboxes<SharedMeasurement>,
     statuses: Inbox<AgentStatus>,
     reports: Inbox<FaultReport>,
     acks: Inbox<FaultAck>,
@@ -89,7 +89,12 @@ impl Inboxes {
             ticks: Inbox::create(node, names, ctx)?,
             truth: Inbox::create(node, names, ctx)?,
             commands: Inbox::create(node, names, ctx)?,
-            measurements: Inbox::create(node, names, ctx)?,
+            measurements: {
+                // One service per robot: follow the whole team.
+                let all = SenderInboxes::create(node, names, ctx)?;
+                all.follow(node, u128::MAX)?;
+                all
+            },
             statuses: Inbox::create(node, names, ctx)?,
             reports: Inbox::create(node, names, ctx)?,
             acks: Inbox::create(node, names, ctx)?,
@@ -111,9 +116,9 @@ impl Inboxes {
     }
 
     /// Receives everything pending on every channel into the queue. World ticks first: they
-    /// stamp the reports and acks that follow.
-    fn drain(&self, ctx: &ipc_types::ValidationContext, tx: &Sender<Captured>, c: &mut Counts) {
-        self.ticks.drain(ctx, |m| {
+    /// stamp the reports and acks that follow. Returns the number of world ticks received.
+    fn drain(&self, ctx: &ipc_types::ValidationContext, tx: &Sender<Captured>, c: &mut Counts) -> usize {
+        let ticks = self.ticks.drain(ctx, |m| {
             if m.flags & ipc_types::WORLD_TICK_FINAL != 0 {
                 c.world_final = true;
             }
@@ -142,6 +147,7 @@ impl Inboxes {
             }
             queue(tx, c, Payload::Status(m.into()));
         });
+        ticks
     }
 }
 
@@ -209,10 +215,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let ctx = shell.ctx;
     let mut counts = Counts::default();
     let mut terminated = false;
+    let mut pace = WaitPace::default();
     while !counts.world_final {
-        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
-            inboxes.drain(&ctx, &tx, &mut counts);
-            counts.world_final
+        // One wait per tick, so the pace learns the tick period.
+        let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut pace, || {
+            inboxes.drain(&ctx, &tx, &mut counts) > 0 || counts.world_final
         })?;
         shell.heartbeat();
         if end == WaitEnd::Terminate {

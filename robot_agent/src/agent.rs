@@ -185,7 +185,7 @@ impl AgentCore {
     /// Adopts a newer desired graph; older or equal epochs are ignored. The base station's Γ
     /// also tells a restarted agent which of its sensors have already been declared failed.
     pub fn adopt_graph(&mut self, g: GraphInForce) -> bool {
-        if g.epoch <= self.in_force.epoch && self.in_force.epoch != 0 {
+        if !self.would_adopt(g.epoch) {
             return false;
         }
         if let Some(&mine) = g.resources.get(self.me) {
@@ -193,6 +193,13 @@ impl AgentCore {
         }
         self.in_force = g;
         true
+    }
+
+    /// Whether [`Self::adopt_graph`] would adopt a graph of `epoch` (newer than the one in
+    /// force, or anything while the scenario's initial graph is in force). The base station
+    /// republishes the graph every tick; only a new epoch is worth converting.
+    pub fn would_adopt(&self, epoch: u64) -> bool {
+        epoch > self.in_force.epoch || self.in_force.epoch == 0
     }
 
     /// The state to persist; `restore` brings it back after a restart.
@@ -268,6 +275,12 @@ impl AgentCore {
             offset += r;
         }
         Rows { robot: self.me, sensors: share, values }
+    }
+
+    /// This robot's neighbours in the desired graph in force (bit j = robot index j): the only
+    /// robots whose measurements it may fuse.
+    pub fn graph_neighbours(&self) -> u128 {
+        self.in_force.graph.neighbours(self.me).fold(0u128, |m, j| m | 1u128 << j)
     }
 
     /// Neighbours whose measurements this robot fuses at these poses: neighbours in the desired

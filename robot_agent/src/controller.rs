@@ -358,30 +358,74 @@ const FEASIBILITY_TOLERANCE: f64 = 1e-9;
 /// a third of an agent's CPU time for this 2-variable problem; clarabel still solves the
 /// slack problem and checks this one in the tests.
 fn min_norm_point(rows: &[Row]) -> Option<[f64; 2]> {
-    let feasible = |u: [f64; 2]| {
-        rows.iter().all(|r| {
-            let scale = (r.a[0].hypot(r.a[1]) * u[0].hypot(u[1])).max(r.b.abs()).max(1.0);
+    // ‖a‖ of each row, once (not once per candidate).
+    let row_norms: Vec<f64> = rows.iter().map(|r| r.a[0].hypot(r.a[1])).collect();
+    let feasible = |u: [f64; 2], u_norm: f64| {
+        rows.iter().zip(&row_norms).all(|(r, &a_norm)| {
+            let scale = (a_norm * u_norm).max(r.b.abs()).max(1.0);
             r.a[0] * u[0] + r.a[1] * u[1] - r.b <= FEASIBILITY_TOLERANCE * scale
         })
     };
-    let mut candidates: Vec<[f64; 2]> = Vec::with_capacity(1 + rows.len() * (rows.len() + 1) / 2);
-    candidates.push([0.0, 0.0]);
+    let mut candidates: Vec<Candidate> = Vec::with_capacity(1 + rows.len() * (rows.len() + 1) / 2);
+    let mut push = |u: [f64; 2]| {
+        if u[0].is_finite() && u[1].is_finite() {
+            let order = candidates.len();
+            candidates.push(Candidate { norm2: u[0] * u[0] + u[1] * u[1], order, u });
+        }
+    };
+    push([0.0, 0.0]);
     for (i, r) in rows.iter().enumerate() {
         let norm2 = r.a[0] * r.a[0] + r.a[1] * r.a[1];
         if norm2 > f64::MIN_POSITIVE {
-            candidates.push([r.a[0] * r.b / norm2, r.a[1] * r.b / norm2]);
+            push([r.a[0] * r.b / norm2, r.a[1] * r.b / norm2]);
         }
-        for q in &rows[i + 1..] {
+        for (q, &q_norm) in rows[i + 1..].iter().zip(&row_norms[i + 1..]) {
             let det = r.a[0] * q.a[1] - r.a[1] * q.a[0];
             // Parallel lines meet nowhere (or everywhere: then a projection covers them).
-            if det.abs() > 1e-12 * norm2.sqrt() * q.a[0].hypot(q.a[1]) {
-                candidates.push([(r.b * q.a[1] - q.b * r.a[1]) / det, (r.a[0] * q.b - q.a[0] * r.b) / det]);
+            if det.abs() > 1e-12 * row_norms[i] * q_norm {
+                push([(r.b * q.a[1] - q.b * r.a[1]) / det, (r.a[0] * q.b - q.a[0] * r.b) / det]);
             }
         }
     }
-    candidates.retain(|u| u[0].is_finite() && u[1].is_finite());
-    candidates.sort_by(|u, v| (u[0] * u[0] + u[1] * u[1]).total_cmp(&(v[0] * v[0] + v[1] * v[1])));
-    candidates.into_iter().find(|&u| feasible(u))
+    // Candidates by increasing norm, popped until one is feasible: building the heap is linear,
+    // and the optimum is usually among the first few (a full sort of the O(rows²) candidates
+    // was most of this function at N = 64).
+    let mut heap = std::collections::BinaryHeap::from(candidates);
+    while let Some(c) = heap.pop() {
+        if feasible(c.u, c.norm2.sqrt()) {
+            return Some(c.u);
+        }
+    }
+    None
+}
+
+/// A candidate optimum of [`min_norm_point`], ordered so that a max-heap pops the least norm
+/// first, and of equal norms the one found first (the same result as a stable sort).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    norm2: f64,
+    order: usize,
+    u: [f64; 2],
+}
+
+impl PartialEq for Candidate {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == std::cmp::Ordering::Equal
+    }
+}
+
+impl Eq for Candidate {}
+
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        other.norm2.total_cmp(&self.norm2).then(other.order.cmp(&self.order))
+    }
 }
 
 /// Solves min ‖u‖² (+ w Σ s² when `slack_weight` is given, one s ≥ 0 per FCBF row) subject

@@ -4,8 +4,8 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
+use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
 use std::collections::BTreeMap;
@@ -51,6 +51,14 @@ pub fn graph_in_force(g: &DesiredGraph) -> GraphInForce {
     GraphInForce { epoch: g.epoch, graph, resources: g.resources[..n].to_vec(), alive: g.alive }
 }
 
+/// Adopts `g` if its epoch is newer (converting only then: the base station republishes the
+/// graph every tick).
+fn adopt_if_newer(core: &mut AgentCore, g: &DesiredGraph) {
+    if core.would_adopt(g.epoch) {
+        core.adopt_graph(graph_in_force(g));
+    }
+}
+
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let robot = args.robot;
@@ -62,12 +70,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let me = args.robot - 1;
     let mut core = AgentCore::new(&s, me)?;
     let ctx = shell.ctx.clone();
-    let mut share_out = Outbox::<SharedMeasurement>::create(&shell.node, &shell.names, &ctx)?;
+    let mut share_out = Outbox::<SharedMeasurement>::create_for_robot(&shell.node, &shell.names, &ctx, me)?;
     let mut command_out = Outbox::<VelocityCommand>::create(&shell.node, &shell.names, &ctx)?;
     let mut status_out = Outbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let mut report_out = Outbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
-    let shares_in = Inbox::<SharedMeasurement>::create_for_robot(&shell.node, &shell.names, &ctx, me)?;
+    // Connected to the measurement services of our graph neighbours only (followed as the graph
+    // in force changes): the only robots we may fuse.
+    let shares_in = SenderInboxes::<SharedMeasurement>::create_for_robot(&shell.node, &shell.names, &ctx, me)?;
+    shares_in.follow(&shell.node, core.graph_neighbours())?;
     let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
@@ -94,28 +105,36 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut shared: BTreeMap<u64, Vec<Rows>> = BTreeMap::new();
     let mut share = Box::new(SharedMeasurement::zeroed());
     let mut deadline_misses = 0u64;
+    let mut follow_failures = 0u64;
     let mut cpu_ms_at_first_tick: Option<f64> = None;
+    let mut input = TickInput::default();
+    let (mut tick_pace, mut shares_pace) = (WaitPace::default(), WaitPace::default());
     loop {
-        let mut tick: Option<Box<WorldTick>> = None;
-        let end = waiter.wait_until(Instant::now() + IDLE_WAIT, || {
+        input.pending = false;
+        let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // A restarted neighbour gets our last measurement from the history.
             let _ = share_out.update_connections();
-            graphs_in.drain(&ctx, |g| {
-                core.adopt_graph(graph_in_force(g));
-            });
+            graphs_in.drain(&ctx, |g| adopt_if_newer(&mut core, g));
             acks_in.drain(&ctx, |a| {
                 if a.robot as usize == me {
                     core.acknowledge(a.sensor as usize, a.report_id);
                 }
             });
-            collect_shares(&shares_in, &ctx, me, &core, &mut shared);
             // Keep the newest tick: in realtime mode an older one is stale.
-            ticks_in.drain(&ctx, |t| {
-                if tick.as_ref().is_none_or(|old| t.tick > old.tick || t.flags & WORLD_TICK_FINAL != 0) {
-                    tick = Some(Box::new(*t));
+            ticks_in.drain(&ctx, |t| input.take_if_newer(t, me, s.robot_count()));
+            if input.pending {
+                // The graph in force at this tick was published before it: one that arrived
+                // between the drains above must not be missed.
+                graphs_in.drain(&ctx, |g| adopt_if_newer(&mut core, g));
+            }
+            if let Err(e) = shares_in.follow(&shell.node, core.graph_neighbours()) {
+                follow_failures += 1;
+                if follow_failures.is_power_of_two() {
+                    warn!("cannot follow the measurements of every graph neighbour ({follow_failures} failures so far): {e}");
                 }
-            });
-            tick.is_some()
+            }
+            collect_shares(&shares_in, &ctx, u128::MAX, me, &core, &mut shared);
+            input.pending
         })?;
         shell.heartbeat();
         match end {
@@ -127,16 +146,17 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             WaitEnd::Ready => {}
         }
-        let Some(w) = tick else { continue };
-        if w.flags & WORLD_TICK_FINAL != 0 {
-            info!("final tick {}: flushing records", w.tick);
+        if !input.pending {
+            continue;
+        }
+        if input.last {
+            info!("final tick {}: flushing records", input.tick);
             break;
         }
-        let t = w.tick;
+        let t = input.tick;
         cpu_ms_at_first_tick.get_or_insert_with(|| ipc_types::records::own_resource_usage().0);
-        let poses = &w.poses[..s.robot_count()];
-        let mine = &w.readings[me];
-        let own = core.observe_own(t, mine.sensors_with_data, mine.values());
+        let poses = &input.poses[..];
+        let own = core.observe_own(t, input.own.sensors_with_data, input.own.values());
         share.robot = me as u32;
         share.tick = t;
         share.epoch = core.epoch();
@@ -144,17 +164,20 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         // Fusion is symmetric (same graph, alive set and poses on both ends), so the robots we
         // expect measurements from are the ones that expect ours: wake only those.
         let expected = core.fused_neighbours(poses);
-        share_out.send_to(&share, expected.iter().fold(0u128, |m, &j| m | 1u128 << j))?;
+        let expected_mask = expected.iter().fold(0u128, |m, &j| m | 1u128 << j);
+        share_out.send_to(&share, expected_mask)?;
         let wait = match shell.args.mode {
             Mode::Lockstep => shell.deadline(),
             Mode::Realtime => REALTIME_SHARE_WAIT,
         };
-        let end = waiter.wait_until(Instant::now() + wait, || {
+        let end = waiter.wait_until_paced(Instant::now() + wait, &mut shares_pace, || {
             // A restarted neighbour gets our measurement of this tick from the history.
             let _ = share_out.update_connections();
-            collect_shares(&shares_in, &ctx, me, &core, &mut shared);
-            let have = shared.get(&t).map(|v| v.iter().fold(0u128, |m, r| m | 1u128 << r.robot)).unwrap_or(0);
-            expected.iter().all(|&j| have & (1u128 << j) != 0)
+            let heard = |shared: &BTreeMap<u64, Vec<Rows>>| shared.get(&t).map_or(0, |v| v.iter().fold(0u128, |m, r| m | 1u128 << r.robot));
+            // Only the neighbours still missing: the others sent theirs of this tick.
+            let missing = expected_mask & !heard(&shared);
+            collect_shares(&shares_in, &ctx, missing, me, &core, &mut shared);
+            expected_mask & !heard(&shared) == 0
         })?;
         if end == WaitEnd::Terminate {
             break;
@@ -219,6 +242,35 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// What an agent needs of a WorldTick, copied out of the sample: the team's poses and its own
+/// readings (a whole WorldTick is 68 KiB, and every agent used to copy it every tick).
+#[derive(Default)]
+struct TickInput {
+    /// A tick was taken since the last reset.
+    pending: bool,
+    tick: u64,
+    /// The world's final tick: flush and exit.
+    last: bool,
+    poses: Vec<[f64; 3]>,
+    own: RobotReadings,
+}
+
+impl TickInput {
+    /// Takes `t` unless a newer tick (or the final one) is already pending.
+    fn take_if_newer(&mut self, t: &WorldTick, me: usize, robots: usize) {
+        let is_final = t.flags & WORLD_TICK_FINAL != 0;
+        if self.pending && !(t.tick > self.tick || is_final) {
+            return;
+        }
+        self.pending = true;
+        self.tick = t.tick;
+        self.last = is_final;
+        self.poses.clear();
+        self.poses.extend_from_slice(&t.poses[..robots]);
+        self.own = t.readings[me];
+    }
+}
+
 /// After a crash: the saved fault-detection state and unacknowledged reports, and the last
 /// recorded estimate (the filter restarts from it with the prior covariance).
 fn restore_after_restart(core: &mut AgentCore, records: &std::path::Path, state: &std::path::Path) {
@@ -245,9 +297,10 @@ fn save_state(path: &std::path::Path, st: &AgentState) {
     }
 }
 
-/// Files others' shared measurements by tick, dropping ones whose rows do not match their sensors.
-fn collect_shares(inbox: &Inbox<SharedMeasurement>, ctx: &ipc_types::ValidationContext, me: usize, core: &AgentCore, shared: &mut BTreeMap<u64, Vec<Rows>>) {
-    inbox.drain(ctx, |m| {
+/// Files the shared measurements of the followed robots in `from` by tick, dropping ones whose
+/// rows do not match their sensors.
+fn collect_shares(inbox: &SenderInboxes<SharedMeasurement>, ctx: &ipc_types::ValidationContext, from: u128, me: usize, core: &AgentCore, shared: &mut BTreeMap<u64, Vec<Rows>>) {
+    inbox.drain_from(ctx, from, |m| {
         let robot = m.robot as usize;
         if robot == me || core.rows_for(m.sensors) != m.values().len() {
             return;

@@ -8,9 +8,10 @@
 //! 2. The same team in realtime mode at 1/time_step (30 Hz): the CPU share of an agent with
 //!    nothing to do but its per-tick work.
 //! 3. The pieces of one tick, in this process: the world's sense + step, the WorldTick fan-out
-//!    (one 68 KiB publish, N receives with the copy each agent makes), the measurement fan-out
-//!    (N publishers × N subscribers, validated), each agent's Kalman predict + update, its FCBF
-//!    QP, and its whole `AgentCore::finish_tick`.
+//!    (one 68 KiB publish, N receives, each copying the poses and its own readings as an agent
+//!    does), the measurement fan-out (each robot's publisher to the robots that follow it, its
+//!    neighbours in the initial graph, validated), each agent's Kalman predict + update, its
+//!    FCBF QP, and its whole `AgentCore::finish_tick`.
 //!
 //! An agent's CPU per tick is the CPU time of its loop, from its first tick to its exit
 //! (getrusage, `loop_cpu_ms` in its stats file), divided by the ticks.
@@ -20,7 +21,7 @@ use super::{sys, BenchError, PrefixGuard};
 use crate::cmd_run::{self, RunArgs};
 use ipc_types::records::{data_path, ProcessStats};
 use ipc_types::runtime::{validation_context, Mode};
-use ipc_types::{iceoryx2_file_prefix, Inbox, Outbox, SharedMeasurement, WorldTick};
+use ipc_types::{iceoryx2_file_prefix, Inbox, Outbox, SenderInboxes, SharedMeasurement, WorldTick};
 use nalgebra::{DMatrix, DVector};
 use robot_agent::agent::{AgentCore, Rows, INITIAL_ESTIMATE_STD};
 use robot_agent::controller::{Arena, FcbfController, FcbfParams};
@@ -383,12 +384,12 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
         .collect::<Result<Vec<f64>, _>>()?;
     out.push(piece(n, "world sense + step", "per tick", &samples[warmup_of(iterations)..])?);
 
-    // One process holding all N² connections (a run spreads them over N processes) can hit
-    // iceoryx2's per-process connection limits at large N: then only this piece is missing.
+    // One process holding every connection of the team (a run spreads them over N processes)
+    // can hit iceoryx2's per-process limits at large N: then only this piece is missing.
     match time_fanouts(s, &tick, iterations) {
         Ok((tick_fanout, share_fanout)) => {
             out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
-            out.push(piece(n, "measurement fan-out (N → N)", "per tick", &share_fanout)?);
+            out.push(piece(n, "measurement fan-out (to graph neighbours)", "per tick", &share_fanout)?);
         }
         Err(e) => eprintln!("warning: N = {n}: the in-process fan-out pieces were not measured: {e}"),
     }
@@ -471,7 +472,8 @@ fn fill_tick(msg: &mut WorldTick, world: &process_sim::world::World, readings: &
 }
 
 /// (WorldTick fan-out, measurement fan-out) timings in µs per tick: one process holds the
-/// world's publisher, every agent's publisher and every agent's subscribers.
+/// world's publisher, every agent's publisher and every agent's subscribers (an agent follows
+/// its neighbours in the initial graph).
 fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Vec<f64>, Vec<f64>), BenchError> {
     let n = s.robot_count();
     let guard = PrefixGuard::new("pieces");
@@ -481,8 +483,13 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     let node = ipc_types::create_node(&config, "bench-pieces")?;
     let mut tick_out = Outbox::<WorldTick>::create(&node, &names, &ctx)?;
     let ticks_in: Vec<Inbox<WorldTick>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
-    let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|_| Outbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
-    let shares_in: Vec<Inbox<SharedMeasurement>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
+    let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|i| Outbox::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
+    let shares_in: Vec<SenderInboxes<SharedMeasurement>> = (0..n).map(|i| SenderInboxes::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
+    let neighbours: Vec<u128> = (0..n).map(|i| s.initial_graph.neighbours(i).fold(0u128, |m, j| m | 1u128 << j)).collect();
+    let edges_twice: usize = neighbours.iter().map(|m| m.count_ones() as usize).sum();
+    for (inbox, &mask) in shares_in.iter().zip(&neighbours) {
+        inbox.follow(&node, mask)?;
+    }
     let mut shares: Vec<Box<SharedMeasurement>> = Vec::with_capacity(n);
     for (i, r) in tick.readings[..n].iter().enumerate() {
         let mut m = Box::new(SharedMeasurement::zeroed());
@@ -498,18 +505,19 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     for it in 0..warmup + iterations {
         let t = Instant::now();
         tick_out.send(tick)?;
-        for inbox in &ticks_in {
-            // Each agent keeps its own copy of the tick (robot_agent: `Box::new(*t)`).
+        for (i, inbox) in ticks_in.iter().enumerate() {
+            // Each agent copies the poses and its own readings (robot_agent: TickInput).
             received += inbox.drain(&ctx, |w| {
-                std::hint::black_box(Box::new(*w));
+                std::hint::black_box((w.poses[..n].to_vec(), w.readings[i]));
             });
         }
         let tick_elapsed = micros(t.elapsed());
 
         let t = Instant::now();
-        for (out, m) in shares_out.iter_mut().zip(shares.iter_mut()) {
+        for ((out, m), &mask) in shares_out.iter_mut().zip(shares.iter_mut()).zip(&neighbours) {
             m.tick = it as u64;
-            out.send(m)?;
+            // An agent wakes the neighbours it expects (robot_agent: send_to).
+            out.send_to(m, mask)?;
         }
         for inbox in &shares_in {
             received += inbox.drain(&ctx, |m| {
@@ -521,8 +529,8 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
             share_us.push(micros(t.elapsed()));
         }
     }
-    // Every subscriber got every tick and every other publisher's measurement (n² incl. its own).
-    let expected = (warmup + iterations) * (n + n * n);
+    // Every agent got every tick and the measurement of each neighbour.
+    let expected = (warmup + iterations) * (n + edges_twice);
     if received != expected {
         return Err(BenchError::Missing(format!("fan-out delivered {received} of {expected} messages")));
     }
@@ -732,7 +740,7 @@ mod tests {
         let pieces = vec![
             piece("world sense + step", 12.0),
             piece("WorldTick fan-out (1 → N, copied)", f64::NAN),
-            piece("measurement fan-out (N → N)", f64::NAN),
+            piece("measurement fan-out (to graph neighbours)", f64::NAN),
             piece("Kalman predict + update", 20.0),
             piece("FCBF controller (QP)", 60.0),
             piece("agent finish_tick (KF + QP + Gramians/OHO)", 100.0),
