@@ -35,6 +35,8 @@ pub struct RunArgs {
     /// Service prefix of the run (default: unique per run).
     #[arg(long)]
     pub prefix: Option<String>,
+    #[command(flatten)]
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +57,8 @@ pub enum RunError {
     Failed(String),
     #[error("interrupted")]
     Interrupted,
+    #[error("{0}")]
+    CpuLatency(#[from] crate::cpu_latency::CpuLatencyError),
 }
 
 /// A run prefix unique on this host: pid and clock.
@@ -114,6 +118,11 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
         None => std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from(".")),
     };
     install_signal_handlers()?;
+    // Held until the run returns; the kernel drops it if resmon dies.
+    let latency = args.cpu_latency.hold()?;
+    if let Some(held) = &latency {
+        tracing::info!("{}", crate::cpu_latency::describe(Some(held)));
+    }
     let options = SupervisorOptions::from_settings(&launch.supervisor, &run_dir)?.with_bin_dir(bin_dir);
     let mut handle = Supervisor::start(specs, options)?;
     if !args.quiet {

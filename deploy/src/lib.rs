@@ -17,3 +17,4 @@ pub mod chaos;
 pub mod cmd_journal;
 pub mod live_view;
 pub mod cmd_replay;
+pub mod cpu_latency;

@@ -43,7 +43,7 @@ fn png_ok(path: &Path) -> bool {
 fn quick_ipc_benchmark_produces_every_figure() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().unwrap();
-    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, same_cpu: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))) };
+    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, same_cpu: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))), cpu_latency: Default::default() };
     let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
     println!("{}", report.table);
 
@@ -72,6 +72,7 @@ fn quick_ipc_benchmark_produces_every_figure() {
     assert!(png_ok(&out.path().join("ipc.png")));
     // The table names the machine, the placement and a ratio for every payload.
     assert!(report.table.contains("machine:") && report.table.contains("placement:") && report.table.contains("SCHED_"), "{}", report.table);
+    assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
     for k in ipc::PayloadKind::ALL {
         assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
         assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Block, k).is_some_and(f64::is_finite));
@@ -91,10 +92,12 @@ fn quick_loop_benchmark_produces_every_figure() {
         realtime_ticks: None,
         piece_iterations: None,
         bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
+        cpu_latency: Default::default(),
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
     println!("{}", report.table);
 
+    assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
     let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
     assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime")]);
     for r in &report.rows {

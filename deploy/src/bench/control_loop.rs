@@ -82,6 +82,8 @@ pub struct LoopBenchArgs {
     /// Directory of process_sim, robot_agent and base_station (default: next to this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
 }
 
 /// Peak memory of one run.
@@ -171,6 +173,8 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         }
     }
 
+    // Held for the whole benchmark (the runs' own RunArgs ask for nothing more).
+    let latency = args.cpu_latency.hold()?;
     let mut rows = Vec::new();
     let mut pieces = Vec::new();
     for &n in &robots {
@@ -188,7 +192,7 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     super::plot::ticks_per_second(&files[3], &rows)?;
     let mut table = format!("resmon bench loop: generated teams with the paper's process, {ticks} lockstep ticks each, realtime {realtime_ticks} ticks\n");
     table.push_str(&super::machine_description());
-    table.push_str(&format!("\nOPENBLAS_NUM_THREADS={}\n\n", std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())));
+    table.push_str(&format!("\n{}\nOPENBLAS_NUM_THREADS={}\n\n", crate::cpu_latency::describe(latency.as_ref()), std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())));
     table.push_str(&render(&rows, &pieces));
     table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));
     Ok(LoopReport { table, rows, pieces, out_dir, files })
@@ -309,6 +313,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
         launch: None,
         bin_dir: Some(bin_dir.to_path_buf()),
         prefix: Some(guard.prefix.clone()),
+        cpu_latency: Default::default(),
     };
     let result = cmd_run::run(&args);
     let sampled = sampler.finish();

@@ -67,6 +67,8 @@ pub struct IpcBenchArgs {
     /// Directory holding resmon_bench_peer (default: next to this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
 }
 
 /// How the two processes talk.
@@ -298,6 +300,7 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     let socket_dir = tempfile_dir(&guard.prefix)?;
     let plan = Plan { prefix: guard.prefix.clone(), iterations, warmup: (iterations / 10).max(100), peer_exe: peer_dir.join(PEER_BINARY), peer_cpu: placement.peer_cpu, socket_dir: socket_dir.clone() };
 
+    let latency = args.cpu_latency.hold()?;
     let _restore = AffinityRestore(allowed.clone());
     if let Some(cpu) = placement.bench_cpu {
         sys::set_affinity(&[cpu]).map_err(BenchError::io(format!("cannot pin the benchmark to CPU {cpu}")))?;
@@ -329,6 +332,8 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     table.push_str(&super::machine_description());
     table.push('\n');
     table.push_str(&placement.describe());
+    table.push('\n');
+    table.push_str(&crate::cpu_latency::describe(latency.as_ref()));
     table.push_str("\n\n");
     table.push_str(&render_table(&rows));
     table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));

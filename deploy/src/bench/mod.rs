@@ -67,6 +67,8 @@ pub enum BenchError {
     Plot { path: PathBuf, message: String },
     #[error("{0}")]
     Missing(String),
+    #[error("{0}")]
+    CpuLatency(#[from] crate::cpu_latency::CpuLatencyError),
     #[error("invalid argument: {0}")]
     Argument(String),
 }
