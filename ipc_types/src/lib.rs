@@ -39,7 +39,7 @@ pub use services::{
     validate_run_prefix,
 };
 pub use transport::{
-    CleanupReport, EventService, Inbox, InboxStats, IpcError, Outbox, PubSubService, SenderInboxes,
+    CleanupReport, Doorbell, EventService, Inbox, InboxStats, IpcError, Outbox, PubSubService, SenderInboxes,
     cleanup_stale_resources, create_node, open_event, open_publish_subscribe,
 };
 pub use validate::{

@@ -68,7 +68,8 @@ impl Channel {
 
     /// Whether each sending robot has its own publish/subscribe service
     /// (`<channel path>/robot-<index>`), so that a receiver connects only to the senders it
-    /// needs; the paired event service is still one for the channel. A robot fuses the
+    /// needs, and each receiving robot its own event service, its doorbell
+    /// (`<channel path>/doorbell-<index>`), which only the senders it follows ring. A robot fuses the
     /// measurements of its few graph neighbours: with one service for the team, every agent was
     /// connected to every publisher, received every robot's measurement and each receive scanned
     /// all N connections (O(N²) per agent and tick, the largest item in a 64-robot profile).
@@ -310,7 +311,7 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
 }
 
 /// QoS of the event service paired with `channel`: one notifier per publisher, one listener per
-/// subscriber. A [`Channel::per_sender`] channel has one event service for all its senders.
+/// subscriber. On a [`Channel::per_sender`] channel every robot may notify (its doorbells).
 pub fn event_qos(channel: Channel, robot_count: u32) -> EventQos {
     let q = pubsub_qos(channel, robot_count);
     let senders = if channel.per_sender() { (robot_count as usize).clamp(1, MAX_ROBOTS) + EXTRA_PORTS } else { q.max_publishers };

@@ -1,5 +1,7 @@
 //! The typed transport: [`Outbox`] (publisher + notifier) and [`Inbox`] (subscriber + listener)
-//! over iceoryx2 `ipc::Service`, node creation and stale-resource cleanup.
+//! over iceoryx2 `ipc::Service`; for [`Channel::per_sender`] channels [`SenderInboxes`]
+//! (subscribers to the robots followed) and [`Doorbell`] (the listener they ring); node creation
+//! and stale-resource cleanup.
 
 use core::cell::RefCell;
 use core::fmt::Debug;
@@ -246,14 +248,13 @@ pub fn open_event(
         })
 }
 
-/// The listener name of robot index `robot` (see [`Inbox::create_for_robot`]).
-pub fn robot_listener_name(robot: usize) -> String {
-    format!("robot-{robot}")
-}
-
-/// The robot index a listener name stands for, if it is a robot's.
-fn robot_of_listener(name: &str) -> Option<usize> {
-    name.strip_prefix("robot-")?.parse().ok()
+/// How an [`Outbox`] wakes its receivers.
+enum Wake {
+    /// The channel's event service: every listener.
+    Channel { _event: EventService, notifier: Notifier<ipc::Service> },
+    /// A [`Channel::per_sender`] channel: the doorbells of the robots chosen with
+    /// [`Outbox::set_doorbells`] (robot -> its doorbell service and our notifier on it).
+    Doorbells { names: ServiceNames, qos: EventQos, rings: BTreeMap<usize, (EventService, Notifier<ipc::Service>)> },
 }
 
 /// Sending side of a channel: validates, publishes and wakes the listeners.
@@ -262,8 +263,7 @@ pub struct Outbox<T: Message> {
     ctx: ValidationContext,
     service: PubSubService<T>,
     publisher: Publisher<ipc::Service, T, ()>,
-    _event: EventService,
-    notifier: Notifier<ipc::Service>,
+    wake: Wake,
     subscribers_seen: usize,
     sent: u64,
 }
@@ -289,7 +289,8 @@ impl<T: Message> Outbox<T> {
     }
 
     /// Like [`Self::create`], for robot index `robot`: on a [`Channel::per_sender`] channel it
-    /// publishes on the robot's own service; on any other channel it is [`Self::create`].
+    /// publishes on the robot's own service and rings the doorbells chosen with
+    /// [`Self::set_doorbells`] (none at first); on any other channel it is [`Self::create`].
     pub fn create_for_robot(
         node: &Node<ipc::Service>,
         names: &ServiceNames,
@@ -312,23 +313,53 @@ impl<T: Message> Outbox<T> {
             .publisher_builder()
             .create()
             .map_err(IpcError::service(&name, "create publisher"))?;
-        let event_name = *names.event(T::CHANNEL);
-        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(IpcError::service(&event_name, "create notifier"))?;
+        let wake = if T::CHANNEL.per_sender() {
+            Wake::Doorbells { names: names.clone(), qos: doorbell_qos(ctx.robot_count()), rings: BTreeMap::new() }
+        } else {
+            let event_name = *names.event(T::CHANNEL);
+            let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+            let notifier = event
+                .notifier_builder()
+                .create()
+                .map_err(IpcError::service(&event_name, "create notifier"))?;
+            Wake::Channel { _event: event, notifier }
+        };
         let subscribers_seen = service.dynamic_config().number_of_subscribers();
         Ok(Self {
             name,
             ctx: *ctx,
             service,
             publisher,
-            _event: event,
-            notifier,
+            wake,
             subscribers_seen,
             sent: 0,
         })
+    }
+
+    /// On a [`Channel::per_sender`] channel: rings exactly the doorbells of the robots in
+    /// `robots` (bit i = robot index i, robots of the team only) from now on, opening those not
+    /// rung yet and closing the others; an agent rings its graph neighbours, the robots that
+    /// follow it. Returns whether the set changed; on a failure the doorbells opened so far stay,
+    /// and a later call retries the rest. On any other channel it does nothing.
+    pub fn set_doorbells(&mut self, node: &Node<ipc::Service>, robots: u128) -> Result<bool, IpcError> {
+        let Wake::Doorbells { names, qos, rings } = &mut self.wake else {
+            return Ok(false);
+        };
+        let wanted = robots & team_mask(self.ctx.robot_count());
+        if wanted == rings.keys().fold(0u128, |m, &i| m | 1u128 << i) {
+            return Ok(false);
+        }
+        rings.retain(|&i, _| wanted & (1u128 << i) != 0);
+        for i in (0..128).filter(|&i| wanted & (1u128 << i) != 0) {
+            if rings.contains_key(&i) {
+                continue;
+            }
+            let name = doorbell_name(names, T::CHANNEL, i)?;
+            let event = open_event(node, &name, qos)?;
+            let notifier = event.notifier_builder().create().map_err(IpcError::service(&name, "create notifier"))?;
+            rings.insert(i, (event, notifier));
+        }
+        Ok(true)
     }
 
     /// Validates `msg`, publishes a copy and notifies the listeners. Returns the number of
@@ -339,27 +370,16 @@ impl<T: Message> Outbox<T> {
         Ok(reached)
     }
 
-    /// Like [`Self::send`], but wakes only the robots in `robots` (bit i = robot index i) among
-    /// the listeners of robots (see [`Inbox::create_for_robot`]); every other listener
-    /// (recorder, tools) is woken as usual. The sample reaches every subscriber all the same:
-    /// a robot not woken finds it at its next look. On a [`Channel::per_sender`] channel the
-    /// subscribers are the robots that follow this one, but they share the channel's event
-    /// service with everyone. With every measurement waking every robot, a tick cost O(N²)
-    /// wake-ups; a robot only needs those of its neighbours.
+    /// Like [`Self::send`], but on a [`Channel::per_sender`] channel rings only the doorbells of
+    /// the robots in `robots` (bit i = robot index i) among those set with
+    /// [`Self::set_doorbells`]; on any other channel it wakes every listener. The sample reaches
+    /// every subscriber all the same: a robot not woken finds it at its next look. With every
+    /// measurement waking every robot a tick cost O(N²) wake-ups, and with one event service
+    /// for all robots every send walked all N listeners; a robot only needs its neighbours.
     pub fn send_to(&mut self, msg: &T, robots: u128) -> Result<usize, IpcError> {
         let reached = self.publish(msg)?;
-        let mut failure = None;
-        self.notifier.for_each_listener(|listener, details| {
-            let wanted = robot_of_listener(details.listener_name.as_str()).is_none_or(|r| r < 128 && robots & (1u128 << r) != 0);
-            if wanted && let Err(e) = listener.notify() {
-                failure = Some(e);
-            }
-            CallbackProgression::Continue
-        });
-        match failure {
-            None => Ok(reached),
-            Some(e) => Err(IpcError::service(&self.name, "notify")(e)),
-        }
+        self.ring(robots)?;
+        Ok(reached)
     }
 
     fn publish(&mut self, msg: &T) -> Result<usize, IpcError> {
@@ -384,10 +404,20 @@ impl<T: Message> Outbox<T> {
     }
 
     fn notify(&self) -> Result<(), IpcError> {
-        self.notifier
-            .notify()
-            .map(|_| ())
-            .map_err(IpcError::service(&self.name, "notify"))
+        self.ring(u128::MAX)
+    }
+
+    /// Wakes the channel's listeners, or the doorbells in `robots` of a per-sender channel.
+    fn ring(&self, robots: u128) -> Result<(), IpcError> {
+        match &self.wake {
+            Wake::Channel { notifier, .. } => notifier.notify().map(|_| ()).map_err(IpcError::service(&self.name, "notify")),
+            Wake::Doorbells { rings, .. } => {
+                for (_, (_, notifier)) in rings.iter().filter(|&(&i, _)| robots & (1u128 << i) != 0) {
+                    notifier.notify().map_err(IpcError::service(&self.name, "ring a doorbell"))?;
+                }
+                Ok(())
+            }
+        }
     }
 
     /// Connects subscribers that appeared since the last send, which delivers the history
@@ -477,25 +507,13 @@ impl<T: Message> Inbox<T> {
         names: &ServiceNames,
         ctx: &ValidationContext,
     ) -> Result<Self, IpcError> {
-        Self::create_with(node, names, ctx, None)
-    }
-
-    /// Like [`Self::create`], for robot index `robot`: its listener carries the robot's name, so
-    /// [`Outbox::send_to`] can wake it alone.
-    pub fn create_for_robot(
-        node: &Node<ipc::Service>,
-        names: &ServiceNames,
-        ctx: &ValidationContext,
-        robot: usize,
-    ) -> Result<Self, IpcError> {
-        Self::create_with(node, names, ctx, Some(robot))
+        Self::create_with(node, names, ctx)
     }
 
     fn create_with(
         node: &Node<ipc::Service>,
         names: &ServiceNames,
         ctx: &ValidationContext,
-        robot: Option<usize>,
     ) -> Result<Self, IpcError> {
         let name = data_service_name(names, T::CHANNEL, None)?;
         let qos = pubsub_qos(T::CHANNEL, ctx.robot_count());
@@ -504,7 +522,9 @@ impl<T: Message> Inbox<T> {
             .subscriber_builder()
             .create()
             .map_err(IpcError::service(&name, "create subscriber"))?;
-        let (event, listener) = create_listener(node, names, ctx, T::CHANNEL, robot)?;
+        let event_name = *names.event(T::CHANNEL);
+        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+        let listener = event.listener_builder().create().map_err(IpcError::service(&event_name, "create listener"))?;
         let max_per_drain = max_per_drain(&qos);
         Ok(Self {
             name,
@@ -589,24 +609,65 @@ fn data_service_name(names: &ServiceNames, channel: Channel, sender: Option<usiz
     }
 }
 
-/// The listener on `channel`'s event service, named for robot index `robot` if given (see
-/// [`Outbox::send_to`]).
-fn create_listener(
-    node: &Node<ipc::Service>,
-    names: &ServiceNames,
-    ctx: &ValidationContext,
-    channel: Channel,
-    robot: Option<usize>,
-) -> Result<(EventService, Listener<ipc::Service>), IpcError> {
-    let event_name = *names.event(channel);
-    let event = open_event(node, &event_name, &event_qos(channel, ctx.robot_count()))?;
-    let mut builder = event.listener_builder();
-    if let Some(robot) = robot {
-        let port = PortName::new(&robot_listener_name(robot)).map_err(IpcError::service(&event_name, "name listener"))?;
-        builder = builder.name(&port);
+/// All robots of a team of `robot_count` (bit i = robot index i).
+fn team_mask(robot_count: u32) -> u128 {
+    if robot_count >= 128 { u128::MAX } else { (1u128 << robot_count) - 1 }
+}
+
+/// The doorbell of robot index `robot` on a [`Channel::per_sender`] channel:
+/// `resmon/<prefix>/<channel path>/doorbell-<robot>`, an event service the robots it follows
+/// ring after publishing.
+fn doorbell_name(names: &ServiceNames, channel: Channel, robot: usize) -> Result<ServiceName, IpcError> {
+    let text = format!("{}/doorbell-{robot}", names.publish_subscribe(channel).as_str());
+    ServiceName::new(&text).map_err(|e| IpcError::Service { service: text.clone(), operation: "name a doorbell", source: Box::new(e) })
+}
+
+/// QoS of a doorbell: any robot of the team (and a restarted one) may ring it; its robot (and a
+/// restarted one, and tools) listen.
+fn doorbell_qos(robot_count: u32) -> EventQos {
+    let shared = event_qos(Channel::AgentMeasurement, robot_count);
+    EventQos { max_listeners: 4, ..shared }
+}
+
+/// Robot `robot`'s doorbell on the [`Channel::per_sender`] channel of `T`: the listener a
+/// [`crate::runtime::Waiter`] waits on for the samples of the robots it follows
+/// ([`SenderInboxes`]), rung by their [`Outbox::send_to`].
+pub struct Doorbell {
+    _event: EventService,
+    listener: Listener<ipc::Service>,
+    stats: RefCell<InboxStats>,
+}
+
+impl Debug for Doorbell {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Doorbell").finish_non_exhaustive()
     }
-    let listener = builder.create().map_err(IpcError::service(&event_name, "create listener"))?;
-    Ok((event, listener))
+}
+
+impl Doorbell {
+    /// Opens (or creates) the doorbell of robot index `robot` on `T`'s channel, which must be
+    /// [`Channel::per_sender`].
+    pub fn create<T: PerSenderMessage>(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: usize) -> Result<Self, IpcError> {
+        let name = doorbell_name(names, T::CHANNEL, robot)?;
+        let event = open_event(node, &name, &doorbell_qos(ctx.robot_count()))?;
+        let listener = event.listener_builder().create().map_err(IpcError::service(&name, "create listener"))?;
+        Ok(Self { _event: event, listener, stats: RefCell::new(InboxStats::default()) })
+    }
+
+    /// Failed wake-up consumptions (counted like an inbox's receive errors).
+    pub fn stats(&self) -> InboxStats {
+        self.stats.borrow().clone()
+    }
+}
+
+impl crate::runtime::WakeupSource for Doorbell {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    fn consume_wakeups(&self) {
+        consume_listener_wakeups(&self.listener, &self.stats);
+    }
 }
 
 /// Everything one subscriber can have queued at once: every publisher's full queue.
@@ -650,14 +711,12 @@ fn drain_subscriber<T: Message>(
 }
 
 /// Receiving side of a [`Channel::per_sender`] channel: one subscriber on the service of each
-/// robot it [`follows`](Self::follow), and one listener on the channel's event service. A robot
-/// follows its graph neighbours, so it is connected to, and receives from, only those.
+/// robot it [`follows`](Self::follow). A robot follows its graph neighbours, so it is connected
+/// to, and receives from, only those; they ring its [`Doorbell`].
 pub struct SenderInboxes<T: PerSenderMessage> {
     names: ServiceNames,
     qos: PubSubQos,
     robot_count: u32,
-    _event: EventService,
-    listener: Listener<ipc::Service>,
     /// Followed robot -> its service and our subscriber on it.
     followed: RefCell<BTreeMap<usize, (PubSubService<T>, Subscriber<ipc::Service, T, ()>)>>,
     stats: RefCell<InboxStats>,
@@ -674,28 +733,15 @@ impl<T: PerSenderMessage> Debug for SenderInboxes<T> {
 }
 
 impl<T: PerSenderMessage> SenderInboxes<T> {
-    /// Creates the listener of `T`'s channel; follows no robot yet. `ctx` sizes the QoS.
-    pub fn create(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext) -> Result<Self, IpcError> {
-        Self::create_with(node, names, ctx, None)
-    }
-
-    /// Like [`Self::create`], for robot index `robot`: its listener carries the robot's name, so
-    /// [`Outbox::send_to`] can wake it alone.
-    pub fn create_for_robot(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: usize) -> Result<Self, IpcError> {
-        Self::create_with(node, names, ctx, Some(robot))
-    }
-
-    fn create_with(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: Option<usize>) -> Result<Self, IpcError> {
-        let (event, listener) = create_listener(node, names, ctx, T::CHANNEL, robot)?;
-        Ok(Self {
+    /// Receives `T`'s channel, following no robot yet. `ctx` sizes the QoS.
+    pub fn create(names: &ServiceNames, ctx: &ValidationContext) -> Self {
+        Self {
             names: names.clone(),
             qos: pubsub_qos(T::CHANNEL, ctx.robot_count()),
             robot_count: ctx.robot_count(),
-            _event: event,
-            listener,
             followed: RefCell::new(BTreeMap::new()),
             stats: RefCell::new(InboxStats::default()),
-        })
+        }
     }
 
     /// Follows exactly the robots of `robots` (bit j = robot index j, robots of the team only):
@@ -705,8 +751,7 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
     /// stay followed, and a later call retries the rest. Not to be called from a
     /// [`Self::drain`] callback.
     pub fn follow(&self, node: &Node<ipc::Service>, robots: u128) -> Result<bool, IpcError> {
-        let team = if self.robot_count >= 128 { u128::MAX } else { (1u128 << self.robot_count) - 1 };
-        let wanted = robots & team;
+        let wanted = robots & team_mask(self.robot_count);
         if wanted == self.following() {
             return Ok(false);
         }
@@ -762,12 +807,4 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
     }
 }
 
-impl<T: PerSenderMessage> crate::runtime::WakeupSource for SenderInboxes<T> {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
 
-    fn consume_wakeups(&self) {
-        consume_listener_wakeups(&self.listener, &self.stats);
-    }
-}

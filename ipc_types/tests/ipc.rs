@@ -162,7 +162,7 @@ fn every_channel_round_trips() {
     let empty = meas;
     meas.set_rows(0b0011, &[9.0, 8.0, 7.0]).expect("fits");
     // Per-sender channel: robot 1's own service.
-    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&run.names, &ctx());
     inbox.follow(&node, 0b10).expect("follow");
     let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 1).expect("outbox");
     for m in [&meas, &empty] {
@@ -378,26 +378,19 @@ fn invalid_node_name_is_an_error() {
 fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
     let run = new_run();
     let node = create_node(&run.config, "waiter").expect("node");
-    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
-    inbox.follow(&node, 1 << 2).expect("follow robot 2");
+    let inbox = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .expect("waitset");
     let waiter = runtime::Waiter::new(&waitset, &[&inbox]).expect("attach");
 
-    let mut expected = SharedMeasurement {
-        robot: 2,
-        tick: 99,
-        epoch: 3,
-        ..SharedMeasurement::zeroed()
-    };
-    expected.set_rows(0b1, &[42.0]).expect("fits");
+    let expected = FaultReport { robot: 2, sensor: 1, detected_tick: 99, report_id: 3 };
     let (done_tx, done_rx) = mpsc::channel::<()>();
     let sender_config = run.config.clone();
     let sender_names = run.names.clone();
     let sender = std::thread::spawn(move || -> Result<(), String> {
         let node = create_node(&sender_config, "sender").map_err(|e| e.to_string())?;
-        let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &sender_names, &ctx(), 2)
+        let mut outbox = Outbox::<FaultReport>::create(&node, &sender_names, &ctx())
             .map_err(|e| e.to_string())?;
         outbox.send(&expected).map_err(|e| e.to_string())?;
         // Keep the publisher alive until the receiver is done (bounded, so it cannot hang).
@@ -436,31 +429,39 @@ fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
 }
 
 #[test]
-fn send_to_wakes_only_the_named_robots_and_every_other_listener() {
+fn send_to_rings_only_the_doorbells_asked_for_among_those_set() {
     let run = new_run();
     let node = create_node(&run.config, "robots").expect("node");
-    let robots: Vec<SenderInboxes<SharedMeasurement>> = (0..ROBOTS as usize)
-        .map(|r| SenderInboxes::create_for_robot(&node, &run.names, &ctx(), r).expect("robot inbox"))
+    let doorbells: Vec<Doorbell> = (0..ROBOTS as usize)
+        .map(|r| Doorbell::create::<SharedMeasurement>(&node, &run.names, &ctx(), r).expect("doorbell"))
         .collect();
-    for inbox in &robots {
+    let followers: Vec<SenderInboxes<SharedMeasurement>> = (0..ROBOTS).map(|_| SenderInboxes::create(&run.names, &ctx())).collect();
+    for inbox in &followers {
         inbox.follow(&node, 1 << 0).expect("follow robot 0");
     }
-    let tool = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("tool inbox");
-    tool.follow(&node, u128::MAX).expect("follow everyone");
     let mut outbox = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 0).expect("outbox");
+    // Robot 0 rings robots 1 and 2 (its neighbours), not itself; bits beyond the team are ignored.
+    assert!(outbox.set_doorbells(&node, 0b110 | 1 << 90).expect("doorbells"));
+    assert!(!outbox.set_doorbells(&node, 0b110).expect("same set"), "an unchanged set is no change");
     let mut msg = SharedMeasurement { robot: 0, tick: 5, ..SharedMeasurement::zeroed() };
     msg.set_rows(0b1, &[1.0]).expect("fits");
-    let reached = outbox.send_to(&msg, 1u128 << 1).expect("send");
-    assert_eq!(reached, ROBOTS as usize + 1, "the sample reaches every subscriber");
+    let reached = outbox.send_to(&msg, 0b011).expect("send");
+    assert_eq!(reached, ROBOTS as usize, "the sample reaches every follower");
 
-    let woken = |inbox: &SenderInboxes<SharedMeasurement>| runtime::WakeupSource::listener(inbox).try_wait(|_| {}).expect("try_wait") > 0;
-    assert!(!woken(&robots[0]), "robot 0 was not asked for");
-    assert!(woken(&robots[1]), "robot 1 was asked for");
-    assert!(!woken(&robots[2]), "robot 2 was not asked for");
-    assert!(woken(&tool), "a listener that is no robot's (recorder, tools) is always woken");
-    for (i, inbox) in robots.iter().chain([&tool]).enumerate() {
-        assert_eq!(inbox.drain(&ctx(), |_| {}), 1, "inbox {i} has the sample");
+    let rung = |d: &Doorbell| runtime::WakeupSource::listener(d).try_wait(|_| {}).expect("try_wait") > 0;
+    assert!(!rung(&doorbells[0]), "robot 0's doorbell is not among those set");
+    assert!(rung(&doorbells[1]), "robot 1 was asked for");
+    assert!(!rung(&doorbells[2]), "robot 2 was not asked for this time");
+    // A plain send rings every doorbell set.
+    outbox.send(&msg).expect("send");
+    assert_eq!(doorbells.iter().map(rung).collect::<Vec<_>>(), vec![false, true, true]);
+    for (i, inbox) in followers.iter().enumerate() {
+        assert_eq!(inbox.drain(&ctx(), |_| {}), 2, "follower {i} has both samples");
     }
+    // Dropping robot 2's doorbell: it is not rung any more.
+    assert!(outbox.set_doorbells(&node, 0b010).expect("doorbells"));
+    outbox.send(&msg).expect("send");
+    assert_eq!(doorbells.iter().map(rung).collect::<Vec<_>>(), vec![false, true, false]);
 }
 
 #[test]
@@ -470,7 +471,7 @@ fn sender_inboxes_receive_only_the_followed_robots() {
     let mut outboxes: Vec<Outbox<SharedMeasurement>> = (0..ROBOTS as usize)
         .map(|r| Outbox::create_for_robot(&node, &run.names, &ctx(), r).expect("outbox"))
         .collect();
-    let inbox = SenderInboxes::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 0).expect("inbox");
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&run.names, &ctx());
     // Bits beyond the team are ignored.
     assert!(inbox.follow(&node, 0b10 | 1 << 100).expect("follow"));
     assert_eq!(inbox.following(), 0b10);
@@ -518,7 +519,7 @@ fn a_sample_naming_another_sender_than_its_service_is_invalid() {
     let run = new_run();
     let node = create_node(&run.config, "impostor").expect("node");
     let mut robot_1 = Outbox::<SharedMeasurement>::create_for_robot(&node, &run.names, &ctx(), 1).expect("outbox");
-    let inbox = SenderInboxes::<SharedMeasurement>::create(&node, &run.names, &ctx()).expect("inbox");
+    let inbox = SenderInboxes::<SharedMeasurement>::create(&run.names, &ctx());
     inbox.follow(&node, 0b10).expect("follow");
     let mut forged = SharedMeasurement { robot: 2, tick: 7, ..SharedMeasurement::zeroed() };
     forged.set_rows(0b1, &[1.0]).expect("fits");

@@ -91,7 +91,7 @@ impl Inboxes {
             commands: Inbox::create(node, names, ctx)?,
             measurements: {
                 // One service per robot: follow the whole team.
-                let all = SenderInboxes::create(node, names, ctx)?;
+                let all = SenderInboxes::create(names, ctx);
                 all.follow(node, u128::MAX)?;
                 all
             },

@@ -5,7 +5,7 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
+use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
 use std::collections::BTreeMap;
@@ -76,9 +76,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut report_out = Outbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
     // Connected to the measurement services of our graph neighbours only (followed as the graph
-    // in force changes): the only robots we may fuse.
-    let shares_in = SenderInboxes::<SharedMeasurement>::create_for_robot(&shell.node, &shell.names, &ctx, me)?;
+    // in force changes): the only robots we may fuse. They ring our doorbell, and we ring theirs
+    // (the graph is symmetric).
+    let shares_in = SenderInboxes::<SharedMeasurement>::create(&shell.names, &ctx);
+    let doorbell = Doorbell::create::<SharedMeasurement>(&shell.node, &shell.names, &ctx, me)?;
     shares_in.follow(&shell.node, core.graph_neighbours())?;
+    share_out.set_doorbells(&shell.node, core.graph_neighbours())?;
     let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
@@ -86,7 +89,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // graph in force for tick t is published before WorldTick(t) (the world waits for it), and
     // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
     // skip the wake-up syscall.
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &shares_in])?;
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &doorbell])?;
     let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
     let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
     restore_after_restart(&mut core, &records_path, &state_path);
@@ -127,7 +130,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // between the drains above must not be missed.
                 graphs_in.drain(&ctx, |g| adopt_if_newer(&mut core, g));
             }
-            if let Err(e) = shares_in.follow(&shell.node, core.graph_neighbours()) {
+            let neighbours = core.graph_neighbours();
+            if let Err(e) = shares_in.follow(&shell.node, neighbours).and_then(|_| share_out.set_doorbells(&shell.node, neighbours)) {
                 follow_failures += 1;
                 if follow_failures.is_power_of_two() {
                     warn!("cannot follow the measurements of every graph neighbour ({follow_failures} failures so far): {e}");
@@ -235,7 +239,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     records.flush()?;
     let loop_cpu_ms = cpu_ms_at_first_tick.map(|at_start| ipc_types::records::own_resource_usage().0 - at_start);
     let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), loop_cpu_ms, ..Default::default() };
-    for st in [ticks_in.stats(), shares_in.stats(), graphs_in.stats(), acks_in.stats()] {
+    for st in [ticks_in.stats(), shares_in.stats(), doorbell.stats(), graphs_in.stats(), acks_in.stats()] {
         stats.absorb(&st);
     }
     stats.write(shell.run_dir())?;

@@ -21,7 +21,7 @@ use super::{sys, BenchError, PrefixGuard};
 use crate::cmd_run::{self, RunArgs};
 use ipc_types::records::{data_path, ProcessStats};
 use ipc_types::runtime::{validation_context, Mode};
-use ipc_types::{iceoryx2_file_prefix, Inbox, Outbox, SenderInboxes, SharedMeasurement, WorldTick};
+use ipc_types::{iceoryx2_file_prefix, Doorbell, Inbox, Outbox, SenderInboxes, SharedMeasurement, WorldTick};
 use nalgebra::{DMatrix, DVector};
 use robot_agent::agent::{AgentCore, Rows, INITIAL_ESTIMATE_STD};
 use robot_agent::controller::{Arena, FcbfController, FcbfParams};
@@ -489,11 +489,15 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     let mut tick_out = Outbox::<WorldTick>::create(&node, &names, &ctx)?;
     let ticks_in: Vec<Inbox<WorldTick>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
     let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|i| Outbox::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
-    let shares_in: Vec<SenderInboxes<SharedMeasurement>> = (0..n).map(|i| SenderInboxes::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
+    let shares_in: Vec<SenderInboxes<SharedMeasurement>> = (0..n).map(|_| SenderInboxes::create(&names, &ctx)).collect();
+    // Each agent's doorbell, rung by the neighbours it follows (never consumed here: a rung
+    // doorbell stays rung and the next ring is free, as for an agent that is busy).
+    let _doorbells: Vec<Doorbell> = (0..n).map(|i| Doorbell::create::<SharedMeasurement>(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
     let neighbours: Vec<u128> = (0..n).map(|i| s.initial_graph.neighbours(i).fold(0u128, |m, j| m | 1u128 << j)).collect();
     let edges_twice: usize = neighbours.iter().map(|m| m.count_ones() as usize).sum();
-    for (inbox, &mask) in shares_in.iter().zip(&neighbours) {
+    for ((inbox, out), &mask) in shares_in.iter().zip(shares_out.iter_mut()).zip(&neighbours) {
         inbox.follow(&node, mask)?;
+        out.set_doorbells(&node, mask)?;
     }
     let mut shares: Vec<Box<SharedMeasurement>> = Vec::with_capacity(n);
     for (i, r) in tick.readings[..n].iter().enumerate() {
