@@ -250,11 +250,19 @@ pub fn open_event(
 
 /// How an [`Outbox`] wakes its receivers.
 enum Wake {
-    /// The channel's event service: every listener.
-    Channel { _event: EventService, notifier: Notifier<ipc::Service> },
+    /// The channel's event service: every listener (boxed: a notifier is large).
+    Channel(Box<(EventService, Notifier<ipc::Service>)>),
     /// A [`Channel::per_sender`] channel: the doorbells of the robots chosen with
     /// [`Outbox::set_doorbells`] (robot -> its doorbell service and our notifier on it).
-    Doorbells { names: ServiceNames, qos: EventQos, rings: BTreeMap<usize, (EventService, Notifier<ipc::Service>)> },
+    Doorbells(Box<Doorbells>),
+}
+
+/// The doorbells an [`Outbox`] of a per-sender channel rings.
+struct Doorbells {
+    names: ServiceNames,
+    qos: EventQos,
+    /// Robot -> its doorbell service and our notifier on it.
+    rings: BTreeMap<usize, (EventService, Notifier<ipc::Service>)>,
 }
 
 /// Sending side of a channel: validates, publishes and wakes the listeners.
@@ -314,7 +322,7 @@ impl<T: Message> Outbox<T> {
             .create()
             .map_err(IpcError::service(&name, "create publisher"))?;
         let wake = if T::CHANNEL.per_sender() {
-            Wake::Doorbells { names: names.clone(), qos: doorbell_qos(ctx.robot_count()), rings: BTreeMap::new() }
+            Wake::Doorbells(Box::new(Doorbells { names: names.clone(), qos: doorbell_qos(ctx.robot_count()), rings: BTreeMap::new() }))
         } else {
             let event_name = *names.event(T::CHANNEL);
             let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
@@ -322,7 +330,7 @@ impl<T: Message> Outbox<T> {
                 .notifier_builder()
                 .create()
                 .map_err(IpcError::service(&event_name, "create notifier"))?;
-            Wake::Channel { _event: event, notifier }
+            Wake::Channel(Box::new((event, notifier)))
         };
         let subscribers_seen = service.dynamic_config().number_of_subscribers();
         Ok(Self {
@@ -342,9 +350,10 @@ impl<T: Message> Outbox<T> {
     /// follow it. Returns whether the set changed; on a failure the doorbells opened so far stay,
     /// and a later call retries the rest. On any other channel it does nothing.
     pub fn set_doorbells(&mut self, node: &Node<ipc::Service>, robots: u128) -> Result<bool, IpcError> {
-        let Wake::Doorbells { names, qos, rings } = &mut self.wake else {
+        let Wake::Doorbells(doorbells) = &mut self.wake else {
             return Ok(false);
         };
+        let Doorbells { names, qos, rings } = doorbells.as_mut();
         let wanted = robots & team_mask(self.ctx.robot_count());
         if wanted == rings.keys().fold(0u128, |m, &i| m | 1u128 << i) {
             return Ok(false);
@@ -410,9 +419,9 @@ impl<T: Message> Outbox<T> {
     /// Wakes the channel's listeners, or the doorbells in `robots` of a per-sender channel.
     fn ring(&self, robots: u128) -> Result<(), IpcError> {
         match &self.wake {
-            Wake::Channel { notifier, .. } => notifier.notify().map(|_| ()).map_err(IpcError::service(&self.name, "notify")),
-            Wake::Doorbells { rings, .. } => {
-                for (_, (_, notifier)) in rings.iter().filter(|&(&i, _)| robots & (1u128 << i) != 0) {
+            Wake::Channel(channel) => channel.1.notify().map(|_| ()).map_err(IpcError::service(&self.name, "notify")),
+            Wake::Doorbells(doorbells) => {
+                for (_, (_, notifier)) in doorbells.rings.iter().filter(|&(&i, _)| robots & (1u128 << i) != 0) {
                     notifier.notify().map_err(IpcError::service(&self.name, "ring a doorbell"))?;
                 }
                 Ok(())
@@ -718,9 +727,12 @@ pub struct SenderInboxes<T: PerSenderMessage> {
     qos: PubSubQos,
     robot_count: u32,
     /// Followed robot -> its service and our subscriber on it.
-    followed: RefCell<BTreeMap<usize, (PubSubService<T>, Subscriber<ipc::Service, T, ()>)>>,
+    followed: RefCell<BTreeMap<usize, Followed<T>>>,
     stats: RefCell<InboxStats>,
 }
+
+/// A followed robot's service and the subscriber on it.
+type Followed<T> = (PubSubService<T>, Subscriber<ipc::Service, T, ()>);
 
 impl<T: PerSenderMessage> Debug for SenderInboxes<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
