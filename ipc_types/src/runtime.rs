@@ -44,6 +44,12 @@ pub struct CommonArgs {
     /// The run's service prefix (isolates runs from each other).
     #[arg(long)]
     pub prefix: String,
+    /// The iceoryx2 domain of this process: the prefix of its shared-memory and iceoryx2 files
+    /// (default: the run prefix). The processes of one run on different hosts, or on simulated
+    /// hosts of one machine, share the run prefix but not the domain; a bridge such as iceoryx2's
+    /// zenoh link tunnel connects the domains.
+    #[arg(long)]
+    pub domain: Option<String>,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
     /// Lockstep: how long to wait for one tick's inputs before going on without them (at most a
@@ -100,7 +106,7 @@ impl ProcessShell {
     pub fn start_checked(args: &CommonArgs, node_name: &str, check: impl FnOnce(&Scenario) -> Result<(), String>) -> Result<Self, ShellError> {
         let scenario = Scenario::load(&args.scenario)?;
         check(&scenario).map_err(ShellError::Arguments)?;
-        let config = iceoryx2_config(&args.prefix, scenario.robot_count() as u32)?;
+        let config = iceoryx2_config(args.domain.as_deref().unwrap_or(&args.prefix), scenario.robot_count() as u32)?;
         let names = ServiceNames::new(&args.prefix)?;
         let ctx = validation_context(&scenario)?;
         let node = create_node(&config, node_name)?;
@@ -338,6 +344,44 @@ pub fn init_logging() {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        common: CommonArgs,
+    }
+
+    fn shell_with(extra: &[&str]) -> ProcessShell {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/scenarios/paper.toml");
+        let prefix = format!("domtest{}", std::process::id());
+        let mut argv = vec!["p", "--scenario", scenario, "--run-dir", "/tmp", "--prefix", &prefix];
+        argv.extend_from_slice(extra);
+        let cli = Cli::try_parse_from(argv).expect("valid command line");
+        ProcessShell::start(&cli.common, "domain-test").expect("shell")
+    }
+
+    #[test]
+    fn the_domain_sets_the_iceoryx2_file_prefix_and_the_run_prefix_the_service_names() {
+        let plain = shell_with(&[]);
+        let prefix = plain.args.prefix.clone();
+        assert_eq!(plain.config.global.prefix.as_str(), format!("rsm.{prefix}.").as_str());
+        drop(plain);
+        let domain = format!("hostB{}", std::process::id());
+        let hosted = shell_with(&["--domain", &domain]);
+        assert_eq!(hosted.config.global.prefix.as_str(), format!("rsm.{domain}.").as_str());
+        assert!(hosted.names.publish_subscribe(crate::Channel::WorldTick).as_str().starts_with(&format!("resmon/{prefix}/")));
+        drop(hosted);
+        // iceoryx2 leaves a small management file per domain.
+        for entry in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&format!("rsm.{prefix}.")) || name.starts_with(&format!("rsm.{domain}.")) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+        let err = Cli::try_parse_from(["p", "--scenario", "s", "--run-dir", "/tmp", "--prefix", "x", "--domain"]).unwrap_err();
+        assert!(err.to_string().contains("--domain"), "{err}");
+    }
 
     #[test]
     fn wait_pace_starts_at_the_minimum_and_follows_the_typical_wait() {

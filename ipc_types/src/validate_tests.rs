@@ -647,6 +647,26 @@ fn config_isolates_runs_and_sizes_the_team() {
 }
 
 #[test]
+fn a_service_made_from_the_config_defaults_accepts_every_resmon_port() {
+    // A bridge (the zenoh link tunnel) creates its mirrors with the config's defaults; resmon
+    // ports open them asking for their own QoS as minimums.
+    for n in [1, 9, 64, 128] {
+        let d = iceoryx2_config("runA", n).expect("valid").defaults;
+        for c in Channel::ALL {
+            let q = pubsub_qos(c, n);
+            let ps = &d.publish_subscribe;
+            assert!(ps.max_publishers >= q.max_publishers && ps.max_subscribers >= q.max_subscribers && ps.max_nodes >= q.max_nodes, "{c:?} n={n}");
+            assert!(ps.publisher_history_size >= q.history_size && ps.subscriber_max_buffer_size >= q.subscriber_max_buffer_size, "{c:?} n={n}");
+            assert!(ps.subscriber_max_borrowed_samples >= q.subscriber_max_borrowed_samples, "{c:?} n={n}");
+            assert_eq!(ps.enable_safe_overflow, q.enable_safe_overflow, "{c:?}");
+            let e = event_qos(c, n);
+            assert!(d.event.max_notifiers >= e.max_notifiers && d.event.max_listeners >= e.max_listeners && d.event.max_nodes >= e.max_nodes, "{c:?} n={n}");
+            assert!(d.event.event_id_max_value >= e.event_id_max_value, "{c:?}");
+        }
+    }
+}
+
+#[test]
 fn qos_fits_the_team() {
     let n = 10;
     for c in Channel::ALL {
