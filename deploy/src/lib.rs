@@ -18,3 +18,4 @@ pub mod cmd_journal;
 pub mod live_view;
 pub mod cmd_replay;
 pub mod cpu_latency;
+pub mod cmd_iceoryx2_config;

@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{bench, chaos, cmd_journal, cmd_model, cmd_plan, cmd_replay, cmd_run, cmd_study};
+use deploy::{bench, chaos, cmd_iceoryx2_config, cmd_journal, cmd_model, cmd_plan, cmd_replay, cmd_run, cmd_study};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -31,6 +31,10 @@ enum Command {
     Journal(cmd_journal::JournalArgs),
     /// Regenerate a run's summary, time series and figures from its recording (RUN_DIR/run.mcap) alone.
     Replay(cmd_replay::ReplayArgs),
+    /// Print the iceoryx2 configuration (TOML) of one domain of a run, for a bridge that reads
+    /// iceoryx2's config file (the zenoh link tunnel reads ./config/iceoryx2.toml).
+    #[command(name = "iceoryx2-config")]
+    Iceoryx2Config(cmd_iceoryx2_config::Iceoryx2ConfigArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +54,7 @@ fn main() -> ExitCode {
         }),
         Command::Journal(args) => cmd_journal::run(args).map_err(Into::into),
         Command::Replay(args) => cmd_replay::run(args).map_err(Into::into),
+        Command::Iceoryx2Config(args) => cmd_iceoryx2_config::run(args),
     };
     match result {
         Ok(text) => {
