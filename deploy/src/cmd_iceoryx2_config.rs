@@ -1,7 +1,7 @@
-//! `resmon iceoryx2-config --domain D --robots N`: the iceoryx2 configuration (TOML) of one
-//! domain of a run, for a process that loads iceoryx2's config file instead of building it in
-//! code, such as iceoryx2's zenoh link tunnel (which reads `./config/iceoryx2.toml`). Its
-//! mirror services are then created with defaults that every resmon port accepts.
+//! `resmon iceoryx2-config --domain D --robots N`: the iceoryx2 configuration (TOML) of a bridge
+//! in one domain of a run, such as iceoryx2's zenoh link tunnel (which reads
+//! `./config/iceoryx2.toml`): the domain's files, and defaults with which its mirror services
+//! accept every resmon port (`ipc_types::iceoryx2_bridge_config`).
 
 /// Command line of `resmon iceoryx2-config`.
 #[derive(Debug, Clone, clap::Args)]
@@ -16,7 +16,7 @@ pub struct Iceoryx2ConfigArgs {
 
 /// The TOML text of the domain's iceoryx2 configuration.
 pub fn run(args: &Iceoryx2ConfigArgs) -> Result<String, Box<dyn std::error::Error>> {
-    let config = ipc_types::iceoryx2_config(&args.domain, args.robots)?;
+    let config = ipc_types::iceoryx2_bridge_config(&args.domain, args.robots)?;
     Ok(toml::to_string(&config)?)
 }
 
@@ -25,12 +25,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_toml_reads_back_as_the_config_the_processes_build() {
+    fn the_toml_reads_back_as_the_bridge_config() {
         let args = Iceoryx2ConfigArgs { domain: "hostA".into(), robots: 9 };
         let text = run(&args).expect("config");
         assert!(text.contains("rsm.hostA."), "{text}");
         let parsed: iceoryx2::config::Config = toml::from_str(&text).expect("valid TOML config");
-        assert_eq!(parsed, ipc_types::iceoryx2_config("hostA", 9).expect("config"));
+        assert_eq!(parsed, ipc_types::iceoryx2_bridge_config("hostA", 9).expect("config"));
     }
 
     #[test]

@@ -35,7 +35,7 @@ pub use messages::{
 };
 pub use services::{
     Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,
-    ServiceNames, event_qos, iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
+    ServiceNames, event_qos, iceoryx2_bridge_config, iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
     validate_run_prefix,
 };
 pub use transport::{

@@ -356,23 +356,33 @@ pub fn iceoryx2_config(run_prefix: &str, robot_count: u32) -> Result<Config, Con
     let mut config = Config::default();
     config.global.prefix = FileName::new(file_prefix.as_bytes())
         .map_err(|_| ConfigError::FilePrefix(file_prefix.clone()))?;
-    // The defaults apply only to services created without explicit QoS: resmon's own services
-    // always set theirs, but a bridge (iceoryx2's zenoh link tunnel) creates its mirrors with
-    // the defaults, and a resmon port opening a mirror then asks for its QoS as minimums. So the
-    // defaults are at least every resmon service's requirement.
     let n = robot_count as usize;
     let ps = &mut config.defaults.publish_subscribe;
     ps.max_publishers = n + EXTRA_PORTS;
     ps.max_subscribers = n + EXTRA_PORTS;
     ps.max_nodes = n + EXTRA_NODES;
-    ps.publisher_history_size = 1;
-    ps.subscriber_max_buffer_size = FAULT_BACKLOG;
-    ps.subscriber_max_borrowed_samples = 2;
+    ps.subscriber_max_buffer_size = TICK_BACKLOG;
     ps.enable_safe_overflow = true;
     let ev = &mut config.defaults.event;
     ev.max_notifiers = n + EXTRA_PORTS;
     ev.max_listeners = n + EXTRA_PORTS;
     ev.max_nodes = n + EXTRA_NODES;
-    ev.event_id_max_value = EVENT_ID_MAX_VALUE;
+    Ok(config)
+}
+
+/// The iceoryx2 configuration of a bridge in one domain of a run (iceoryx2's zenoh link tunnel,
+/// which loads it from `./config/iceoryx2.toml`): the domain's [`iceoryx2_config`] with defaults
+/// that cover every resmon service's QoS. The bridge creates its mirror services with its
+/// defaults, and a resmon port opening a mirror asks for its own QoS as minimums. Only the
+/// bridge gets these defaults: with them in every process (they should apply to nothing, every
+/// resmon service sets its QoS) the 64-robot loop ran at 63 and 70 ticks/s instead of 94 and
+/// 102 (two short runs each); the cause is not found yet.
+pub fn iceoryx2_bridge_config(domain: &str, robot_count: u32) -> Result<Config, ConfigError> {
+    let mut config = iceoryx2_config(domain, robot_count)?;
+    let ps = &mut config.defaults.publish_subscribe;
+    ps.publisher_history_size = 1;
+    ps.subscriber_max_buffer_size = FAULT_BACKLOG;
+    ps.subscriber_max_borrowed_samples = 2;
+    config.defaults.event.event_id_max_value = EVENT_ID_MAX_VALUE;
     Ok(config)
 }

@@ -647,11 +647,13 @@ fn config_isolates_runs_and_sizes_the_team() {
 }
 
 #[test]
-fn a_service_made_from_the_config_defaults_accepts_every_resmon_port() {
-    // A bridge (the zenoh link tunnel) creates its mirrors with the config's defaults; resmon
+fn a_service_made_from_the_bridge_config_defaults_accepts_every_resmon_port() {
+    // A bridge (the zenoh link tunnel) creates its mirrors with its config's defaults; resmon
     // ports open them asking for their own QoS as minimums.
     for n in [1, 9, 64, 128] {
-        let d = iceoryx2_config("runA", n).expect("valid").defaults;
+        let bridge = iceoryx2_bridge_config("runA", n).expect("valid");
+        assert_eq!(bridge.global, iceoryx2_config("runA", n).expect("valid").global, "same domain");
+        let d = bridge.defaults;
         for c in Channel::ALL {
             let q = pubsub_qos(c, n);
             let ps = &d.publish_subscribe;
