@@ -89,7 +89,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 
     graph_out.send(&station.message(u64::MAX))?;
     shell.signal_ready()?;
-    let everyone: u128 = if n >= 128 { u128::MAX } else { (1u128 << n) - 1 };
+    let everyone: u128 = team_model::graph::all_robots(n);
     let mut deadline_misses = 0u64;
     let mut last_seen = vec![Instant::now(); n];
     let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());

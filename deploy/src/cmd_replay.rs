@@ -272,7 +272,7 @@ pub fn base_records(s: &Scenario, graphs: &[DesiredGraphJson], reports: &[FaultR
             detected.entry((robot, sensor)).or_insert(r.detected_tick);
         }
     }
-    let everyone = if n >= 128 { u128::MAX } else { (1u128 << n) - 1 };
+    let everyone = team_model::graph::all_robots(n);
     let mut prev = Team { graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive: everyone, epoch: 1, phase: PHASES[0].into(), verdict: VERDICTS[0].into() };
     let mut assembling: Option<u64> = None;
     let mut last_tick: Option<u64> = None;

@@ -25,6 +25,7 @@ use iceoryx2::service::port_factory::{
 };
 
 use crate::PROTOCOL_VERSION;
+use team_model::graph::all_robots;
 use crate::services::{
     Channel, EventQos, Message, PerSenderMessage, PubSubQos, ServiceNames, event_qos, pubsub_qos,
 };
@@ -354,7 +355,7 @@ impl<T: Message> Outbox<T> {
             return Ok(false);
         };
         let Doorbells { names, qos, rings } = doorbells.as_mut();
-        let wanted = robots & team_mask(self.ctx.robot_count());
+        let wanted = robots & all_robots(self.ctx.robot_count() as usize);
         if wanted == rings.keys().fold(0u128, |m, &i| m | 1u128 << i) {
             return Ok(false);
         }
@@ -618,11 +619,6 @@ fn data_service_name(names: &ServiceNames, channel: Channel, sender: Option<usiz
     }
 }
 
-/// All robots of a team of `robot_count` (bit i = robot index i).
-fn team_mask(robot_count: u32) -> u128 {
-    if robot_count >= 128 { u128::MAX } else { (1u128 << robot_count) - 1 }
-}
-
 /// The doorbell of robot index `robot` on a [`Channel::per_sender`] channel:
 /// `resmon/<prefix>/<channel path>/doorbell-<robot>`, an event service the robots it follows
 /// ring after publishing.
@@ -763,7 +759,7 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
     /// stay followed, and a later call retries the rest. Not to be called from a
     /// [`Self::drain`] callback.
     pub fn follow(&self, node: &Node<ipc::Service>, robots: u128) -> Result<bool, IpcError> {
-        let wanted = robots & team_mask(self.robot_count);
+        let wanted = robots & all_robots(self.robot_count as usize);
         if wanted == self.following() {
             return Ok(false);
         }

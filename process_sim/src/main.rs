@@ -36,7 +36,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut shell = ProcessShell::start(&args.common, "world")?;
     let s = shell.scenario.clone();
     let n = s.robot_count();
-    let everyone = robot_agent_mask(n);
+    let everyone = team_model::graph::all_robots(n);
     let mut world = World::from_scenario(&s)?;
     let mut tick_out = Outbox::<WorldTick>::create(&shell.node, &shell.names, &shell.ctx)?;
     let mut truth_out = Outbox::<WorldTruth>::create(&shell.node, &shell.names, &shell.ctx)?;
@@ -148,10 +148,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     stats.write(shell.run_dir())?;
     info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
     Ok(())
-}
-
-fn robot_agent_mask(n: usize) -> u128 {
-    if n >= 128 { u128::MAX } else { (1u128 << n) - 1 }
 }
 
 fn missing(mask: u128) -> Vec<usize> {

@@ -380,10 +380,7 @@ impl AgentCore {
     }
 }
 
-/// Bitmask of robots 0..count.
-pub fn all_robots(count: usize) -> u128 {
-    if count >= 128 { u128::MAX } else { (1u128 << count) - 1 }
-}
+pub use team_model::graph::all_robots;
 
 /// Robots of a bitmask, ascending.
 pub fn robots_of(mask: u128) -> impl Iterator<Item = usize> {

@@ -192,6 +192,11 @@ pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
+/// Bitmask of robots 0..count (bit i = robot index i; at most 128 robots).
+pub fn all_robots(count: usize) -> u128 {
+    if count >= 128 { u128::MAX } else { (1u128 << count) - 1 }
+}
+
 /// Indices of the set bits, ascending.
 pub fn bits(mut b: u128) -> impl Iterator<Item = usize> {
     std::iter::from_fn(move || {

@@ -35,10 +35,7 @@ use team_model::{Graph, SensorSet, TeamModel};
 /// between equally good sets are not explored.
 pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
 
-/// Bitset of alive robots among the first `n`.
-pub(crate) fn all_robots(n: usize) -> u128 {
-    if n >= 128 { u128::MAX } else { (1u128 << n) - 1 }
-}
+pub(crate) use team_model::graph::all_robots;
 
 /// Connected components (bitsets) of the graph given by neighbour bitsets, restricted to `alive`.
 pub(crate) fn components(adj: &[u128], alive: u128) -> Vec<u128> {

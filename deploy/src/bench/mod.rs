@@ -138,6 +138,34 @@ impl Drop for PrefixGuard {
     }
 }
 
+/// What a harness-less `cargo bench` target takes after `--` (cargo adds `--bench` of its own).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BenchTargetOptions {
+    /// `--quick`.
+    pub quick: bool,
+    /// `--cpu-latency-us N`.
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
+}
+
+/// The main of a `cargo bench` target `name`: parses its options, runs `bench` and prints the
+/// table it returns, or the error.
+pub fn run_target(name: &str, bench: impl FnOnce(BenchTargetOptions) -> Result<String, BenchError>) -> std::process::ExitCode {
+    let argv: Vec<String> = std::env::args().collect();
+    let result = crate::cpu_latency::CpuLatencyArg::from_bench_args(&argv)
+        .map_err(|e| e.to_string())
+        .and_then(|cpu_latency| bench(BenchTargetOptions { quick: argv.iter().any(|a| a == "--quick"), cpu_latency }).map_err(|e| e.to_string()));
+    match result {
+        Ok(table) => {
+            print!("{table}");
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("bench {name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// The machine line every table starts with: CPU model, cores, kernel, build profile.
 pub fn machine_description() -> String {
     let profile = if cfg!(debug_assertions) { "debug build" } else { "release build" };
