@@ -35,7 +35,8 @@ pub use messages::{
 };
 pub use services::{
     Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,
-    ServiceNames, event_qos, iceoryx2_bridge_config, iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
+    QosProfile, ServiceNames, bridged_backlog, bridged_event_qos, bridged_pubsub_qos, event_qos, iceoryx2_bridge_config,
+    iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
     validate_run_prefix,
 };
 pub use transport::{

@@ -2,7 +2,7 @@
 //! its validation context, the iceoryx2 node under the run's prefix, readiness and heartbeat files
 //! for the supervisor, waiting on a WaitSet with a deadline, and logging.
 
-use crate::services::{iceoryx2_config, ServiceNames};
+use crate::services::{iceoryx2_config, QosProfile, ServiceNames};
 use crate::transport::{create_node, IpcError};
 use crate::validate::ValidationContext;
 use iceoryx2::config::Config;
@@ -50,6 +50,11 @@ pub struct CommonArgs {
     /// zenoh link tunnel connects the domains.
     #[arg(long)]
     pub domain: Option<String>,
+    /// How the run's services are sized: `local` (one domain) or `bridged` (domains joined by
+    /// the zenoh link tunnel, whose config must hold the same settings: `resmon
+    /// iceoryx2-config`). Every process of a run must use the same.
+    #[arg(long, value_enum, default_value_t = QosProfile::Local)]
+    pub qos: QosProfile,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
     /// Lockstep: how long to wait for one tick's inputs before going on without them (at most a
@@ -107,7 +112,7 @@ impl ProcessShell {
         let scenario = Scenario::load(&args.scenario)?;
         check(&scenario).map_err(ShellError::Arguments)?;
         let config = iceoryx2_config(args.domain.as_deref().unwrap_or(&args.prefix), scenario.robot_count() as u32)?;
-        let names = ServiceNames::new(&args.prefix)?;
+        let names = ServiceNames::new(&args.prefix)?.with_qos(args.qos);
         let ctx = validation_context(&scenario)?;
         let node = create_node(&config, node_name)?;
         Ok(Self {

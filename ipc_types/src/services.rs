@@ -163,6 +163,7 @@ pub struct ServiceNames {
     prefix: String,
     publish_subscribe: [ServiceName; 8],
     event: [ServiceName; 8],
+    qos: QosProfile,
 }
 
 impl ServiceNames {
@@ -192,7 +193,44 @@ impl ServiceNames {
             prefix: run_prefix.to_string(),
             publish_subscribe: into_array(publish_subscribe),
             event: into_array(event),
+            qos: QosProfile::Local,
         })
+    }
+
+    /// The same names with the QoS profile `qos` (every process of a run must use the same).
+    pub fn with_qos(mut self, qos: QosProfile) -> Self {
+        self.qos = qos;
+        self
+    }
+
+    /// The QoS profile the run's services are opened with.
+    pub fn qos_profile(&self) -> QosProfile {
+        self.qos
+    }
+
+    /// Publish/subscribe QoS of `channel` under this run's profile.
+    pub fn pubsub_qos(&self, channel: Channel, robot_count: u32) -> PubSubQos {
+        match self.qos {
+            QosProfile::Local => pubsub_qos(channel, robot_count),
+            QosProfile::Bridged => bridged_pubsub_qos(robot_count),
+        }
+    }
+
+    /// Event QoS of the service paired with `channel` under this run's profile.
+    pub fn event_qos(&self, channel: Channel, robot_count: u32) -> EventQos {
+        match self.qos {
+            QosProfile::Local => event_qos(channel, robot_count),
+            QosProfile::Bridged => bridged_event_qos(robot_count),
+        }
+    }
+
+    /// QoS of a robot's doorbell (see `transport::Doorbell`) under this run's profile: any robot
+    /// (and a restarted one) may ring it; its robot (and a restarted one, and tools) listen.
+    pub fn doorbell_qos(&self, robot_count: u32) -> EventQos {
+        match self.qos {
+            QosProfile::Local => EventQos { max_listeners: FEW_PORTS, ..event_qos(Channel::AgentMeasurement, robot_count) },
+            QosProfile::Bridged => bridged_event_qos(robot_count),
+        }
     }
 
     /// The run prefix.
@@ -217,6 +255,62 @@ impl ServiceNames {
     pub fn event(&self, channel: Channel) -> &ServiceName {
         &self.event[channel.index()]
     }
+}
+
+/// How a run sizes its services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QosProfile {
+    /// Every process on one iceoryx2 domain: each service sized for its own role
+    /// ([`pubsub_qos`], [`event_qos`]), which keeps a 64-robot team's shared memory small.
+    #[default]
+    Local,
+    /// The run spans domains bridged by iceoryx2's zenoh link tunnel: every service gets the same
+    /// settings, [`bridged_pubsub_qos`] and [`bridged_event_qos`], which are also the defaults
+    /// of the bridge's config ([`iceoryx2_bridge_config`]). A tunnel creates the mirror of a
+    /// remote service with its config's defaults and opens a local one asking for them, and a
+    /// resmon port asks for its profile's values: only equal settings let both succeed whoever
+    /// comes first (with per-role sizes the tunnel's open failed with `OpenError::Ports`: "the
+    /// service supports only 4 publishers but a support of 17 publishers was requested").
+    Bridged,
+}
+
+impl std::fmt::Display for QosProfile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            QosProfile::Local => "local",
+            QosProfile::Bridged => "bridged",
+        })
+    }
+}
+
+/// Queue depth of every connection in a bridged run: all samples of a many-to-one channel from
+/// the robots of another domain reach a subscriber through ONE connection, the tunnel's mirror
+/// publisher, so it must hold a tick of every robot's commands or statuses, twice over for a
+/// reader that is one tick late.
+pub fn bridged_backlog(robot_count: u32) -> usize {
+    (2 * (robot_count as usize).clamp(1, MAX_ROBOTS)).max(FAULT_BACKLOG)
+}
+
+/// Publish/subscribe QoS of every service of a bridged run ([`QosProfile::Bridged`]): the
+/// maximum over the channels of [`pubsub_qos`], and a [`bridged_backlog`].
+pub fn bridged_pubsub_qos(robot_count: u32) -> PubSubQos {
+    let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
+    PubSubQos {
+        max_publishers: n + EXTRA_PORTS,
+        max_subscribers: n + EXTRA_PORTS,
+        max_nodes: n + EXTRA_NODES,
+        history_size: 1,
+        subscriber_max_buffer_size: bridged_backlog(robot_count),
+        subscriber_max_borrowed_samples: 2,
+        enable_safe_overflow: true,
+    }
+}
+
+/// Event QoS of every event service of a bridged run ([`QosProfile::Bridged`]).
+pub fn bridged_event_qos(robot_count: u32) -> EventQos {
+    let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
+    EventQos { max_notifiers: n + EXTRA_PORTS, max_listeners: n + EXTRA_PORTS, max_nodes: n + EXTRA_NODES, event_id_max_value: EVENT_ID_MAX_VALUE }
 }
 
 /// Publish/subscribe QoS of one service.
@@ -371,18 +465,33 @@ pub fn iceoryx2_config(run_prefix: &str, robot_count: u32) -> Result<Config, Con
 }
 
 /// The iceoryx2 configuration of a bridge in one domain of a run (iceoryx2's zenoh link tunnel,
-/// which loads it from `./config/iceoryx2.toml`): the domain's [`iceoryx2_config`] with defaults
-/// that cover every resmon service's QoS. The bridge creates its mirror services with its
-/// defaults, and a resmon port opening a mirror asks for its own QoS as minimums. Only the
-/// bridge gets these defaults: with them in every process (they should apply to nothing, every
-/// resmon service sets its QoS) the 64-robot loop ran at 63 and 70 ticks/s instead of 94 and
-/// 102 (two short runs each); the cause is not found yet.
+/// which loads it from `./config/iceoryx2.toml`): the domain's [`iceoryx2_config`] whose
+/// defaults are the settings of every service of a bridged run ([`QosProfile::Bridged`]), since
+/// the bridge creates and opens services with its defaults. Only the bridge gets these defaults:
+/// with raised defaults in every process of a local run (they should apply to nothing, every
+/// resmon service sets its QoS) the 64-robot loop ran at 63 and 70 ticks/s instead of 94 and 102
+/// (two short runs each); the cause is not found yet.
 pub fn iceoryx2_bridge_config(domain: &str, robot_count: u32) -> Result<Config, ConfigError> {
     let mut config = iceoryx2_config(domain, robot_count)?;
+    let q = bridged_pubsub_qos(robot_count);
     let ps = &mut config.defaults.publish_subscribe;
-    ps.publisher_history_size = 1;
-    ps.subscriber_max_buffer_size = FAULT_BACKLOG;
-    ps.subscriber_max_borrowed_samples = 2;
-    config.defaults.event.event_id_max_value = EVENT_ID_MAX_VALUE;
+    ps.max_publishers = q.max_publishers;
+    ps.max_subscribers = q.max_subscribers;
+    ps.max_nodes = q.max_nodes;
+    ps.publisher_history_size = q.history_size;
+    ps.subscriber_max_buffer_size = q.subscriber_max_buffer_size;
+    ps.subscriber_max_borrowed_samples = q.subscriber_max_borrowed_samples;
+    ps.enable_safe_overflow = q.enable_safe_overflow;
+    let e = bridged_event_qos(robot_count);
+    let ev = &mut config.defaults.event;
+    ev.max_notifiers = e.max_notifiers;
+    ev.max_listeners = e.max_listeners;
+    ev.max_nodes = e.max_nodes;
+    ev.event_id_max_value = e.event_id_max_value;
+    // resmon's event services set none of these, so they take iceoryx2's defaults on both sides.
+    ev.deadline = None;
+    ev.notifier_created_event = None;
+    ev.notifier_dropped_event = None;
+    ev.notifier_dead_event = None;
     Ok(config)
 }

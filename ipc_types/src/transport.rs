@@ -27,7 +27,7 @@ use iceoryx2::service::port_factory::{
 use crate::PROTOCOL_VERSION;
 use team_model::graph::all_robots;
 use crate::services::{
-    Channel, EventQos, Message, PerSenderMessage, PubSubQos, ServiceNames, event_qos, pubsub_qos,
+    Channel, EventQos, Message, PerSenderMessage, PubSubQos, ServiceNames,
 };
 use crate::validate::{InvalidMessage, ValidationContext};
 
@@ -317,16 +317,16 @@ impl<T: Message> Outbox<T> {
     ) -> Result<Self, IpcError> {
         let name = data_service_name(names, T::CHANNEL, robot)?;
         let service =
-            open_publish_subscribe::<T>(node, &name, &pubsub_qos(T::CHANNEL, ctx.robot_count()))?;
+            open_publish_subscribe::<T>(node, &name, &names.pubsub_qos(T::CHANNEL, ctx.robot_count()))?;
         let publisher = service
             .publisher_builder()
             .create()
             .map_err(IpcError::service(&name, "create publisher"))?;
         let wake = if T::CHANNEL.per_sender() {
-            Wake::Doorbells(Box::new(Doorbells { names: names.clone(), qos: doorbell_qos(ctx.robot_count()), rings: BTreeMap::new() }))
+            Wake::Doorbells(Box::new(Doorbells { names: names.clone(), qos: names.doorbell_qos(ctx.robot_count()), rings: BTreeMap::new() }))
         } else {
             let event_name = *names.event(T::CHANNEL);
-            let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+            let event = open_event(node, &event_name, &names.event_qos(T::CHANNEL, ctx.robot_count()))?;
             let notifier = event
                 .notifier_builder()
                 .create()
@@ -526,14 +526,14 @@ impl<T: Message> Inbox<T> {
         ctx: &ValidationContext,
     ) -> Result<Self, IpcError> {
         let name = data_service_name(names, T::CHANNEL, None)?;
-        let qos = pubsub_qos(T::CHANNEL, ctx.robot_count());
+        let qos = names.pubsub_qos(T::CHANNEL, ctx.robot_count());
         let service = open_publish_subscribe::<T>(node, &name, &qos)?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(IpcError::service(&name, "create subscriber"))?;
         let event_name = *names.event(T::CHANNEL);
-        let event = open_event(node, &event_name, &event_qos(T::CHANNEL, ctx.robot_count()))?;
+        let event = open_event(node, &event_name, &names.event_qos(T::CHANNEL, ctx.robot_count()))?;
         let listener = event.listener_builder().create().map_err(IpcError::service(&event_name, "create listener"))?;
         let max_per_drain = max_per_drain(&qos);
         Ok(Self {
@@ -627,13 +627,6 @@ fn doorbell_name(names: &ServiceNames, channel: Channel, robot: usize) -> Result
     ServiceName::new(&text).map_err(|e| IpcError::Service { service: text.clone(), operation: "name a doorbell", source: Box::new(e) })
 }
 
-/// QoS of a doorbell: any robot of the team (and a restarted one) may ring it; its robot (and a
-/// restarted one, and tools) listen.
-fn doorbell_qos(robot_count: u32) -> EventQos {
-    let shared = event_qos(Channel::AgentMeasurement, robot_count);
-    EventQos { max_listeners: 4, ..shared }
-}
-
 /// Robot `robot`'s doorbell on the [`Channel::per_sender`] channel of `T`: the listener a
 /// [`crate::runtime::Waiter`] waits on for the samples of the robots it follows
 /// ([`SenderInboxes`]), rung by their [`Outbox::send_to`].
@@ -654,7 +647,7 @@ impl Doorbell {
     /// [`Channel::per_sender`].
     pub fn create<T: PerSenderMessage>(node: &Node<ipc::Service>, names: &ServiceNames, ctx: &ValidationContext, robot: usize) -> Result<Self, IpcError> {
         let name = doorbell_name(names, T::CHANNEL, robot)?;
-        let event = open_event(node, &name, &doorbell_qos(ctx.robot_count()))?;
+        let event = open_event(node, &name, &names.doorbell_qos(ctx.robot_count()))?;
         let listener = event.listener_builder().create().map_err(IpcError::service(&name, "create listener"))?;
         Ok(Self { _event: event, listener, stats: RefCell::new(InboxStats::default()) })
     }
@@ -745,7 +738,7 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
     pub fn create(names: &ServiceNames, ctx: &ValidationContext) -> Self {
         Self {
             names: names.clone(),
-            qos: pubsub_qos(T::CHANNEL, ctx.robot_count()),
+            qos: names.pubsub_qos(T::CHANNEL, ctx.robot_count()),
             robot_count: ctx.robot_count(),
             followed: RefCell::new(BTreeMap::new()),
             stats: RefCell::new(InboxStats::default()),

@@ -647,25 +647,38 @@ fn config_isolates_runs_and_sizes_the_team() {
 }
 
 #[test]
-fn a_service_made_from_the_bridge_config_defaults_accepts_every_resmon_port() {
-    // A bridge (the zenoh link tunnel) creates its mirrors with its config's defaults; resmon
-    // ports open them asking for their own QoS as minimums.
+fn the_bridge_config_defaults_are_the_bridged_profile_of_every_channel() {
+    // A bridge (the zenoh link tunnel) creates mirrors with its config's defaults and opens the
+    // local services asking for them; resmon ports ask for their profile's values. Equal
+    // settings let both open whoever created the service.
     for n in [1, 9, 64, 128] {
         let bridge = iceoryx2_bridge_config("runA", n).expect("valid");
         assert_eq!(bridge.global, iceoryx2_config("runA", n).expect("valid").global, "same domain");
-        let d = bridge.defaults;
+        let (ps, ev) = (&bridge.defaults.publish_subscribe, &bridge.defaults.event);
+        let names = ServiceNames::new("runA").expect("names").with_qos(QosProfile::Bridged);
         for c in Channel::ALL {
-            let q = pubsub_qos(c, n);
-            let ps = &d.publish_subscribe;
-            assert!(ps.max_publishers >= q.max_publishers && ps.max_subscribers >= q.max_subscribers && ps.max_nodes >= q.max_nodes, "{c:?} n={n}");
-            assert!(ps.publisher_history_size >= q.history_size && ps.subscriber_max_buffer_size >= q.subscriber_max_buffer_size, "{c:?} n={n}");
-            assert!(ps.subscriber_max_borrowed_samples >= q.subscriber_max_borrowed_samples, "{c:?} n={n}");
-            assert_eq!(ps.enable_safe_overflow, q.enable_safe_overflow, "{c:?}");
-            let e = event_qos(c, n);
-            assert!(d.event.max_notifiers >= e.max_notifiers && d.event.max_listeners >= e.max_listeners && d.event.max_nodes >= e.max_nodes, "{c:?} n={n}");
-            assert!(d.event.event_id_max_value >= e.event_id_max_value, "{c:?}");
+            let q = names.pubsub_qos(c, n);
+            assert_eq!(
+                (q.max_publishers, q.max_subscribers, q.max_nodes, q.history_size, q.subscriber_max_buffer_size, q.subscriber_max_borrowed_samples, q.enable_safe_overflow),
+                (ps.max_publishers, ps.max_subscribers, ps.max_nodes, ps.publisher_history_size, ps.subscriber_max_buffer_size, ps.subscriber_max_borrowed_samples, ps.enable_safe_overflow),
+                "{c:?} n={n}"
+            );
+            for e in [names.event_qos(c, n), names.doorbell_qos(n)] {
+                assert_eq!((e.max_notifiers, e.max_listeners, e.max_nodes, e.event_id_max_value), (ev.max_notifiers, ev.max_listeners, ev.max_nodes, ev.event_id_max_value), "{c:?} n={n}");
+            }
+            // The bridged profile covers every role of the local one.
+            let local = pubsub_qos(c, n);
+            assert!(q.max_publishers >= local.max_publishers && q.max_subscribers >= local.max_subscribers && q.max_nodes >= local.max_nodes, "{c:?} n={n}");
+            assert!(q.history_size >= local.history_size && q.subscriber_max_buffer_size >= local.subscriber_max_buffer_size, "{c:?} n={n}");
+            let local_event = event_qos(c, n);
+            assert!(names.event_qos(c, n).max_notifiers >= local_event.max_notifiers && names.event_qos(c, n).max_listeners >= local_event.max_listeners, "{c:?}");
         }
+        // A tick of every robot's commands through one mirror connection, twice.
+        assert!(bridged_backlog(n) >= 2 * n as usize);
+        assert_eq!((ev.deadline, ev.notifier_created_event, ev.notifier_dropped_event, ev.notifier_dead_event), (None, None, None, None));
     }
+    assert_eq!(ServiceNames::new("runA").expect("names").qos_profile(), QosProfile::Local);
+    assert_eq!(ServiceNames::new("runA").expect("names").pubsub_qos(Channel::WorldTick, 9), pubsub_qos(Channel::WorldTick, 9));
 }
 
 #[test]

@@ -606,3 +606,70 @@ fn dead_nodes_are_cleaned_up() {
     outbox.send(&report).expect("send");
     assert_eq!(drain_all(&inbox), vec![report]);
 }
+
+/// Opens `name` the way iceoryx2's zenoh link tunnel does: with every setting taken from its
+/// config's defaults (iceoryx2-link `PublishSubscribeSettings::from_config`, `apply_settings`).
+fn open_like_the_tunnel(node: &Node<ipc::Service>, name: &ServiceName, bridge: &iceoryx2::config::Config) -> Result<(), String> {
+    let d = &bridge.defaults.publish_subscribe;
+    node.service_builder(name)
+        .publish_subscribe::<FaultReport>()
+        .max_subscribers(d.max_subscribers)
+        .max_publishers(d.max_publishers)
+        .max_nodes(d.max_nodes)
+        .history_size(d.publisher_history_size)
+        .subscriber_max_buffer_size(d.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(d.subscriber_max_borrowed_samples)
+        .enable_safe_overflow(d.enable_safe_overflow)
+        .open_or_create()
+        .map(|_| ())
+        .map_err(|e| format!("{e:?}"))
+}
+
+fn open_event_like_the_tunnel(node: &Node<ipc::Service>, name: &ServiceName, bridge: &iceoryx2::config::Config) -> Result<(), String> {
+    let d = &bridge.defaults.event;
+    node.service_builder(name)
+        .event()
+        .max_notifiers(d.max_notifiers)
+        .max_listeners(d.max_listeners)
+        .max_nodes(d.max_nodes)
+        .event_id_max_value(d.event_id_max_value)
+        .disable_deadline()
+        .disable_notifier_created_event()
+        .disable_notifier_dropped_event()
+        .disable_notifier_dead_event()
+        .open_or_create()
+        .map(|_| ())
+        .map_err(|e| format!("{e:?}"))
+}
+
+#[test]
+fn bridged_services_and_the_tunnel_open_each_other_whoever_comes_first() {
+    for resmon_first in [true, false] {
+        let run = new_run();
+        let names = run.names.clone().with_qos(QosProfile::Bridged);
+        let bridge = iceoryx2_bridge_config(&run.prefix, ROBOTS).expect("bridge config");
+        let node = create_node(&run.config, "resmon").expect("node");
+        let tunnel = create_node(&bridge, "tunnel").expect("tunnel node");
+        let data = names.publish_subscribe(Channel::FaultReport);
+        let event = names.event(Channel::FaultReport);
+        if resmon_first {
+            let _inbox = Inbox::<FaultReport>::create(&node, &names, &ctx()).expect("resmon inbox");
+            assert_eq!(open_like_the_tunnel(&tunnel, data, &bridge), Ok(()));
+            assert_eq!(open_event_like_the_tunnel(&tunnel, event, &bridge), Ok(()));
+        } else {
+            open_like_the_tunnel(&tunnel, data, &bridge).expect("tunnel creates the mirror");
+            open_event_like_the_tunnel(&tunnel, event, &bridge).expect("tunnel creates the event mirror");
+            Inbox::<FaultReport>::create(&node, &names, &ctx()).expect("resmon opens the mirror");
+            Outbox::<FaultReport>::create(&node, &names, &ctx()).expect("resmon publishes on the mirror");
+        }
+    }
+    // The local profile's per-role sizes are what the tunnel could not open (the failure the
+    // bridged profile exists for).
+    let run = new_run();
+    let bridge = iceoryx2_bridge_config(&run.prefix, ROBOTS).expect("bridge config");
+    let node = create_node(&run.config, "resmon").expect("node");
+    let tunnel = create_node(&bridge, "tunnel").expect("tunnel node");
+    let _graphs = Inbox::<DesiredGraph>::create(&node, &run.names, &ctx()).expect("local inbox");
+    let err = open_like_the_tunnel(&tunnel, run.names.publish_subscribe(Channel::DesiredGraph), &bridge);
+    assert!(err.is_err(), "a local-profile service must refuse the tunnel's settings");
+}
