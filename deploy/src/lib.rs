@@ -19,3 +19,4 @@ pub mod live_view;
 pub mod cmd_replay;
 pub mod cpu_latency;
 pub mod cmd_iceoryx2_config;
+pub mod netns;
