@@ -16,7 +16,12 @@ pub struct Iceoryx2ConfigArgs {
 
 /// The TOML text of the domain's iceoryx2 configuration.
 pub fn run(args: &Iceoryx2ConfigArgs) -> Result<String, Box<dyn std::error::Error>> {
-    let config = ipc_types::iceoryx2_bridge_config(&args.domain, args.robots)?;
+    bridge_config_toml(&args.domain, args.robots)
+}
+
+/// The bridge configuration of `domain` for `robots` robots, as the TOML iceoryx2 reads.
+pub fn bridge_config_toml(domain: &str, robots: u32) -> Result<String, Box<dyn std::error::Error>> {
+    let config = ipc_types::iceoryx2_bridge_config(domain, robots)?;
     Ok(toml::to_string(&config)?)
 }
 

@@ -37,6 +37,12 @@ pub struct RunArgs {
     pub prefix: Option<String>,
     #[command(flatten)]
     pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
+    /// Spread the process set over simulated hosts: a host layout (a launch file with `[tunnel]`
+    /// and `[[host]]` tables, see deploy/launch/hosts-paper.toml). Each host becomes a network
+    /// namespace of this machine with its own shared memory, joined to the others by veth pairs
+    /// and iceoryx2's zenoh link tunnel; needs root and iproute2.
+    #[arg(long, value_name = "LAYOUT", conflicts_with = "launch")]
+    pub hosts: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +65,12 @@ pub enum RunError {
     Interrupted,
     #[error("{0}")]
     CpuLatency(#[from] crate::cpu_latency::CpuLatencyError),
+    #[error("{0}")]
+    Layout(#[from] crate::hosts::LayoutError),
+    #[error("{0}")]
+    Netns(#[from] crate::netns::NetnsError),
+    #[error("{0}")]
+    Tunnel(String),
 }
 
 /// A run prefix unique on this host: pid and clock.
@@ -74,26 +86,69 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> RunError {
 
 pub use crate::procs::remove_run_files;
 
-/// Runs the experiment; returns the summary and the supervisor's report.
-pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
-    let scenario = crate::scenarios::load_scenario(args.scenario.as_deref())?;
-    let launch = match &args.launch {
-        Some(p) => LaunchFile::load(p)?,
-        None => LaunchFile::from_toml_str(DEFAULT_LAUNCH_TOML)?,
-    };
-    let run_dir = match &args.out {
-        Some(d) => d.clone(),
+/// The run directory (`out`, or runs/<time>-<pid>), created and resolved; with `fresh`, its data
+/// directory emptied first (records are appended, so a reused --out must not mix runs).
+pub fn prepare_run_dir(out: Option<&Path>, fresh: bool) -> Result<PathBuf, RunError> {
+    let run_dir = match out {
+        Some(d) => d.to_path_buf(),
         None => {
             let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
             PathBuf::from("runs").join(format!("{secs}-{}", std::process::id()))
         }
     };
-    // A fresh data directory: records are appended, so a reused --out must not mix runs.
-    let _ = std::fs::remove_dir_all(data_path(&run_dir, ""));
+    if fresh {
+        let _ = std::fs::remove_dir_all(data_path(&run_dir, ""));
+    }
     std::fs::create_dir_all(&run_dir).map_err(io(format!("cannot create {}", run_dir.display())))?;
-    let run_dir = run_dir.canonicalize().map_err(io(format!("cannot resolve {}", run_dir.display())))?;
-    let scenario_path = run_dir.join("scenario.toml");
-    std::fs::write(&scenario_path, scenario.to_toml()).map_err(io("cannot write scenario.toml"))?;
+    run_dir.canonicalize().map_err(io(format!("cannot resolve {}", run_dir.display())))
+}
+
+/// Writes the scenario the run uses to RUN_DIR/scenario.toml, the file every process loads.
+pub fn write_scenario(run_dir: &Path, scenario: &team_model::Scenario) -> Result<PathBuf, RunError> {
+    let path = run_dir.join("scenario.toml");
+    std::fs::write(&path, scenario.to_toml()).map_err(io("cannot write scenario.toml"))?;
+    Ok(path)
+}
+
+/// The placeholders `resmon run` fills in a launch file.
+pub fn launch_vars(launch: &LaunchFile, scenario_path: &Path, run_dir: &Path, prefix: &str, mode: Mode) -> Result<BTreeMap<String, String>, RunError> {
+    Ok([
+        ("scenario", scenario_path.display().to_string()),
+        ("run_dir", run_dir.display().to_string()),
+        ("prefix", prefix.to_string()),
+        ("mode", mode.to_string()),
+        ("robot_lost_grace_s", launch.supervisor.robot_lost_grace()?.unwrap_or(Duration::from_secs(3)).as_secs_f64().to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect())
+}
+
+/// The directory of the process binaries: `bin_dir`, or this executable's.
+pub fn resolve_bin_dir(bin_dir: Option<&Path>) -> PathBuf {
+    match bin_dir {
+        Some(d) => d.to_path_buf(),
+        None => std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from(".")),
+    }
+}
+
+/// The robot ids of a scenario's team, 1-based.
+pub fn robot_ids(scenario: &team_model::Scenario) -> Vec<u32> {
+    (1..=scenario.robot_count() as u32).collect()
+}
+
+/// Runs the experiment; returns the summary and the supervisor's report.
+pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
+    if let Some(layout) = &args.hosts {
+        return crate::cmd_hosts::run_simulated(args, layout);
+    }
+    let scenario = crate::scenarios::load_scenario(args.scenario.as_deref())?;
+    let launch = match &args.launch {
+        Some(p) => LaunchFile::load(p)?,
+        None => LaunchFile::from_toml_str(DEFAULT_LAUNCH_TOML)?,
+    };
+    let run_dir = prepare_run_dir(args.out.as_deref(), true)?;
+    let scenario_path = write_scenario(&run_dir, &scenario)?;
     let prefix = args.prefix.clone().unwrap_or_else(unique_prefix);
     ipc_types::validate_run_prefix(&prefix)?;
     // Stale resources of dead processes under this prefix (a reused --prefix after a crash).
@@ -101,22 +156,10 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
         let _ = ipc_types::cleanup_stale_resources(&config);
     }
 
-    let vars: BTreeMap<String, String> = [
-        ("scenario", scenario_path.display().to_string()),
-        ("run_dir", run_dir.display().to_string()),
-        ("prefix", prefix.clone()),
-        ("mode", args.mode.to_string()),
-        ("robot_lost_grace_s", launch.supervisor.robot_lost_grace()?.unwrap_or(Duration::from_secs(3)).as_secs_f64().to_string()),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    let ids: Vec<u32> = (1..=scenario.robot_count() as u32).collect();
+    let vars = launch_vars(&launch, &scenario_path, &run_dir, &prefix, args.mode)?;
+    let ids = robot_ids(&scenario);
     let specs = launch.expand(&vars, &ids)?;
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from(".")),
-    };
+    let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     install_signal_handlers()?;
     // Held until the run returns; the kernel drops it if resmon dies.
     let latency = args.cpu_latency.hold()?;
@@ -165,7 +208,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
     Ok((summary, run_dir))
 }
 
-fn check_report(report: &SupervisorReport) -> Result<(), RunError> {
+pub fn check_report(report: &SupervisorReport) -> Result<(), RunError> {
     let world_ok = report.process("world").is_some_and(|p| p.last_exit.as_ref().is_some_and(|e| e.success()));
     if report.failed || !world_ok {
         let failed: Vec<String> = report
@@ -199,7 +242,7 @@ pub fn outcome(s: &Summary) -> String {
 }
 
 /// Follows the world's and the base station's records to show progress.
-struct Progress {
+pub struct Progress {
     run_dir: PathBuf,
     ticks: u64,
     show: bool,
@@ -208,14 +251,16 @@ struct Progress {
     ticks_seen: u64,
     faults_seen: usize,
     last_print: Instant,
+    /// The tick count last printed as a line (not on a terminal).
+    ticks_printed: u64,
 }
 
 impl Progress {
-    fn new(run_dir: &Path, ticks: u64, show: bool) -> Self {
-        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world_offset: 0, ticks_seen: 0, faults_seen: 0, last_print: Instant::now() }
+    pub fn new(run_dir: &Path, ticks: u64, show: bool) -> Self {
+        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world_offset: 0, ticks_seen: 0, faults_seen: 0, last_print: Instant::now(), ticks_printed: 0 }
     }
 
-    fn update(&mut self) {
+    pub fn update(&mut self) {
         if !self.show || self.last_print.elapsed() < Duration::from_millis(250) {
             return;
         }
@@ -249,7 +294,8 @@ impl Progress {
         if self.tty {
             print!("\r{line}");
             let _ = std::io::stdout().flush();
-        } else if self.ticks_seen > 0 && self.ticks_seen % 150 == 0 {
+        } else if self.ticks_seen > 0 && self.ticks_seen % 150 == 0 && self.ticks_seen != self.ticks_printed {
+            self.ticks_printed = self.ticks_seen;
             println!("{line}");
         }
     }
@@ -260,7 +306,7 @@ impl Progress {
         }
     }
 
-    fn finish(&self) {
+    pub fn finish(&self) {
         if self.show && self.tty {
             println!();
         }

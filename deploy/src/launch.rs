@@ -227,6 +227,10 @@ pub struct ProcessSpec {
     pub wait_ready: bool,
     pub liveness_timeout: Option<Duration>,
     pub critical: bool,
+    /// Working directory of the process (the supervisor's when `None`). Not settable from a
+    /// launch file: it is for processes the runtime adds itself, such as a host's zenoh link
+    /// tunnel, which reads its iceoryx2 config from `./config/iceoryx2.toml`.
+    pub cwd: Option<PathBuf>,
 }
 
 impl ProcessSpec {
@@ -247,6 +251,7 @@ impl ProcessSpec {
             wait_ready: default_wait_ready(),
             liveness_timeout: None,
             critical: true,
+            cwd: None,
         }
     }
 
@@ -613,6 +618,7 @@ fn instantiate(
         wait_ready: t.wait_ready,
         liveness_timeout: durations.liveness_timeout,
         critical: t.critical.unwrap_or(t.for_each.is_none()),
+        cwd: None,
     })
 }
 

@@ -20,3 +20,5 @@ pub mod cmd_replay;
 pub mod cpu_latency;
 pub mod cmd_iceoryx2_config;
 pub mod netns;
+pub mod hosts;
+pub mod cmd_hosts;

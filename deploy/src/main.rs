@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{bench, chaos, cmd_iceoryx2_config, cmd_journal, cmd_model, cmd_plan, cmd_replay, cmd_run, cmd_study};
+use deploy::{bench, chaos, cmd_hosts, cmd_iceoryx2_config, cmd_journal, cmd_model, cmd_plan, cmd_replay, cmd_run, cmd_study};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -17,8 +17,12 @@ enum Command {
     Model(cmd_model::ModelArgs),
     /// Plan one reconfiguration: a JSON instance, or a scenario's K-th failure; prints one JSON result.
     Plan(cmd_plan::PlanArgs),
-    /// Run the experiment: world, one agent per robot and the base station as separate processes.
+    /// Run the experiment: world, one agent per robot and the base station as separate processes
+    /// (with --hosts, spread over simulated hosts of this machine).
     Run(cmd_run::RunArgs),
+    /// Run one host's share of a host layout and its zenoh link tunnel: what each machine of a
+    /// multi-host deployment runs (the same layout, scenario and --prefix on every host).
+    Host(cmd_hosts::HostArgs),
     /// Fault-tolerance studies of the paper's Figs. 8 and 9: CSV and PNG per study.
     #[command(subcommand)]
     Study(cmd_study::StudyCommand),
@@ -47,6 +51,7 @@ fn main() -> ExitCode {
         Command::Model(args) => cmd_model::run(args).map_err(Into::into),
         Command::Plan(args) => cmd_plan::run(args).map_err(Into::into),
         Command::Run(args) => cmd_run::run(args).map(|(summary, dir)| cmd_run::final_line(&summary, &dir) + "\n").map_err(Into::into),
+        Command::Host(args) => cmd_hosts::run_host(args).map_err(Into::into),
         Command::Study(cmd) => cmd_study::run(cmd).map_err(Into::into),
         Command::Bench(cmd) => bench::run(cmd).map_err(Into::into),
         Command::Chaos(args) => chaos::run(args).map_err(Into::into).and_then(|(outcomes, table)| {

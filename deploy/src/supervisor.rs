@@ -1109,6 +1109,9 @@ fn spawn_child(p: &Managed, parent: u32) -> io::Result<Child> {
         .stdout(log.try_clone()?)
         .stderr(log)
         .process_group(0);
+    if let Some(dir) = &p.spec.cwd {
+        command.current_dir(dir);
+    }
     // SAFETY: the closure runs between fork and exec and only makes async-signal-safe calls
     // (prctl, getppid) and builds an error without allocating.
     #[cfg(target_os = "linux")]

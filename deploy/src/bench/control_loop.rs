@@ -314,6 +314,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
         bin_dir: Some(bin_dir.to_path_buf()),
         prefix: Some(guard.prefix.clone()),
         cpu_latency: Default::default(),
+        hosts: None,
     };
     let result = cmd_run::run(&args);
     let sampled = sampler.finish();
