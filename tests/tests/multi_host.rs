@@ -1,0 +1,109 @@
+//! The paper experiment across hosts: `resmon run --hosts` with the base station, world and
+//! recorder on one simulated host and the nine agents on two others (network namespaces joined
+//! by iceoryx2's zenoh link tunnel) gives the single-host run's decisions and time series.
+//! Needs root (namespaces) and the tunnel in target/tools/bin (`bash scripts/setup-tunnel.sh`,
+//! which scripts/test.sh runs).
+
+mod common;
+
+use deploy::procs::RunChild;
+use resmon_tests::{binary, unique_prefix, ResmonRun};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// PATH with the tunnel installed by scripts/setup-tunnel.sh in front.
+fn path_with_tunnel() -> String {
+    let tools = workspace().join("target/tools/bin");
+    assert!(
+        tools.join("iox2-link-tunnel-zenoh").is_file(),
+        "{}/iox2-link-tunnel-zenoh is missing: run `bash scripts/setup-tunnel.sh` (scripts/test.sh does)",
+        tools.display()
+    );
+    format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default())
+}
+
+fn layout() -> String {
+    workspace().join("deploy/launch/hosts-paper.toml").display().to_string()
+}
+
+/// Namespaces and per-host directories the run `pid` left (none once it ended, cleanly or not:
+/// a run that died is swept by the next, as here).
+fn leftovers_of(pid: u32) -> Vec<String> {
+    let mark = format!("rsm{pid}-");
+    let mut found: Vec<String> = std::fs::read_dir("/run/netns").into_iter().flatten().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&mark)).collect();
+    found.extend(std::fs::read_dir("/dev/shm").into_iter().flatten().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&mark)));
+    found
+}
+
+/// Sweeps the namespaces of a run this test killed (its Drop could not run).
+struct SweepOnDrop;
+impl Drop for SweepOnDrop {
+    fn drop(&mut self) {
+        let _ = deploy::netns::sweep_stale();
+    }
+}
+
+#[test]
+fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
+    let _sweep = SweepOnDrop;
+    let dir = tempfile::tempdir().unwrap();
+    let (single, hosts) = (dir.path().join("single"), dir.path().join("hosts"));
+    let path = path_with_tunnel();
+    let layout = layout();
+    let mut spread = RunChild::start(&binary("resmon"), &hosts, &unique_prefix("h"), &["--hosts", &layout], &[("PATH", &path)]).expect("resmon starts");
+    let mut local = ResmonRun::start(&single, &[]);
+    let (status, stdout, stderr) = local.wait(Duration::from_secs(900));
+    assert!(status.success(), "single-host run failed:\n{stdout}\n{stderr}");
+    let pid = spread.pid();
+    let (status, stdout, stderr) = spread.wait(Duration::from_secs(1200)).expect("output");
+    let log = |name: &str| std::fs::read_to_string(hosts.join("logs").join(name)).unwrap_or_default();
+    assert!(status.success(), "multi-host run failed:\n{stdout}\n{stderr}\nhost base:\n{}\nhost team-a:\n{}", log("host-base.log"), log("host-team-a.log"));
+    assert!(stdout.contains("team OHO at the end: yes"), "{stdout}");
+
+    // Same decisions, same estimates, tick by tick: lockstep keeps its determinism across hosts.
+    let (a, b) = (common::read_json(&single.join("summary.json")), common::read_json(&hosts.join("summary.json")));
+    assert_eq!(common::without_timings(b.clone()), common::without_timings(a));
+    assert_eq!(b["faults"].as_array().map(Vec::len), Some(6));
+    assert_eq!(b["deadline_misses"], 0, "no tick waited out its deadline");
+    assert_eq!(std::fs::read(hosts.join("timeseries.csv")).unwrap(), std::fs::read(single.join("timeseries.csv")).unwrap());
+
+    // Each host ran its share in its own domain, beside its own tunnel.
+    let agents = |ids: std::ops::RangeInclusive<u32>| ids.map(|i| format!("agent-{i}")).collect::<Vec<_>>();
+    let shares = [("base", vec!["world".to_string(), "recorder".into(), "base_station".into()]), ("team-a", agents(1..=5)), ("team-b", agents(6..=9))];
+    for (host, processes) in shares {
+        assert!(hosts.join(format!("hosts/{host}/config/iceoryx2.toml")).is_file(), "{host}'s tunnel config");
+        let tunnel_log = log(&format!("tunnel-{host}.log"));
+        assert!(tunnel_log.contains("Tunnel started"), "tunnel of {host}:\n{tunnel_log}");
+        assert!(!tunnel_log.contains("Failed to bridge"), "tunnel of {host}:\n{tunnel_log}");
+        for p in processes {
+            let text = log(&format!("{p}.log"));
+            assert!(text.contains(&format!("--domain {}-{host}", spread.prefix)) && text.contains("--qos bridged"), "{p} on {host}:\n{text}");
+        }
+    }
+    assert_eq!(leftovers_of(pid), Vec::<String>::new(), "the run removed its namespaces and host directories");
+}
+
+#[test]
+fn without_the_rights_to_make_namespaces_the_run_says_so_and_stops() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    // Root without CAP_SYS_ADMIN and CAP_NET_ADMIN, as in a restricted container.
+    let result = Command::new("setpriv")
+        .args(["--bounding-set", "-sys_admin,-net_admin", "--inh-caps", "-sys_admin,-net_admin", "--"])
+        .arg(binary("resmon"))
+        .args(["run", "--hosts", &layout(), "--quiet", "--prefix", &unique_prefix("n"), "--out"])
+        .arg(&out)
+        .env("PATH", path_with_tunnel())
+        .output()
+        .expect("setpriv runs");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success());
+    assert!(stderr.contains("`resmon run --hosts` simulates each host as a Linux network namespace, which cannot be set up here"), "{stderr}");
+    assert!(stderr.contains("CAP_SYS_ADMIN"), "{stderr}");
+    assert!(!out.join("data").exists(), "nothing started");
+}
