@@ -3,13 +3,14 @@
 
 use base_station::journal::{Journal, JournalEntry};
 use base_station::planner::Policy;
-use base_station::station::{Fault, StationCore};
+use base_station::station::{reports_in_hand, Fault, StationCore};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
+use team_model::sensors::SensorSet;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
@@ -31,6 +32,8 @@ const CHAOS_PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
 
 /// How long to wait for the next tick before checking again.
 const IDLE_WAIT: Duration = Duration::from_secs(1);
+/// How often the start-up graph is sent again until the first tick.
+const STARTUP_GRAPH_REPEAT: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
     init_logging();
@@ -59,9 +62,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let statuses_in = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let reports_in = Inbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    // Reports need no wake-up: an agent sends them before its status, so they are queued by
-    // the time the station has every status of the tick.
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in])?;
+    // Reports need no wake-up: an agent sends them before its status, and a status that no
+    // longer counts a sensor the station still has makes the station wait for the report (which
+    // may arrive after the status when it crosses hosts).
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in])?.rechecking_after(shell.bridge_recheck());
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let mut records = JsonlWriter::append(&records_path)?;
     let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {
@@ -93,11 +97,20 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut deadline_misses = 0u64;
     let mut last_seen = vec![Instant::now(); n];
     let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());
+    let mut ticks_seen = false;
+    let mut graph_sent = Instant::now();
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // Late subscribers (a restarted agent) get the last graph from the history.
             let _ = graph_out.update_connections();
+            // Until the first tick, the start-up graph again now and then: a bridge to another
+            // host passes on only what is sent after it connected, and agents there need it
+            // for tick 0.
+            if !ticks_seen && graph_sent.elapsed() >= STARTUP_GRAPH_REPEAT {
+                let _ = graph_out.send(&station.message(u64::MAX));
+                graph_sent = Instant::now();
+            }
             ticks_in.drain(&ctx, |t| {
                 if tick.as_ref().is_none_or(|old| t.tick > old.tick || t.flags & WORLD_TICK_FINAL != 0) {
                     tick = Some(Box::new(*t));
@@ -112,6 +125,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             WaitEnd::Ready => {}
         }
         let Some(w) = tick else { continue };
+        ticks_seen = true;
         if w.flags & WORLD_TICK_FINAL != 0 {
             info!("final tick {}: flushing records", w.tick);
             break;
@@ -120,17 +134,29 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         // Lockstep: every alive agent's status of this tick; their reports were sent before it.
         // Bit masks: robots whose status of tick t arrived, robots heard from at all.
         let (mut answered, mut heard) = (0u128, 0u128);
-        let on_status = |m: &AgentStatus, answered: &mut u128, heard: &mut u128| {
+        // Per robot: the sensors its status of tick t no longer believes healthy, and the sensors
+        // of the reports received.
+        let (mut believed_failed, mut reported) = (vec![0 as SensorSet; n], vec![0 as SensorSet; n]);
+        for f in &pending_decisions {
+            reported[f.robot] |= 1 << f.sensor;
+        }
+        let mut reports = Vec::new();
+        let on_status = |m: &AgentStatus, answered: &mut u128, heard: &mut u128, believed_failed: &mut [SensorSet]| {
             *heard |= 1u128 << m.robot;
             if m.tick == t {
                 *answered |= 1u128 << m.robot;
+                believed_failed[m.robot as usize] = !m.healthy_sensors;
             }
         };
         let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
             let end = waiter.wait_until_paced(Instant::now() + shell.deadline(), &mut status_pace, || {
-                statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
-                answered & everyone & alive == everyone & alive
+                statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard, &mut believed_failed));
+                reports_in.drain(&ctx, |r| {
+                    reported[r.robot as usize] |= 1 << r.sensor;
+                    reports.push(*r);
+                });
+                answered & everyone & alive == everyone & alive && reports_in_hand(station.resources(), &believed_failed, &reported)
             })?;
             match end {
                 WaitEnd::Terminate => break,
@@ -141,7 +167,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 WaitEnd::Ready => {}
             }
         } else {
-            statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard));
+            statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard, &mut believed_failed));
         }
         let poses = &w.poses[..n];
 
@@ -159,7 +185,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             records.flush()?;
         }
 
-        let mut reports = Vec::new();
         reports_in.drain(&ctx, |r| reports.push(*r));
         for r in &reports {
             let f = Fault { detected_tick: r.detected_tick, robot: r.robot as usize, sensor: r.sensor as usize };

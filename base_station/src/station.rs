@@ -281,6 +281,14 @@ impl StationCore {
     }
 }
 
+/// Whether the station holds a report for every sensor that the robots' statuses of a tick no
+/// longer believe healthy (`believed_failed`, per robot) while the station still counts it
+/// (`resources`, its Γ): a decision of the tick waits for those reports. An agent sends its
+/// report before its status, but across hosts the two travel separately.
+pub fn reports_in_hand(resources: &[SensorSet], believed_failed: &[SensorSet], reported: &[SensorSet]) -> bool {
+    resources.iter().zip(believed_failed).zip(reported).all(|((&has, &failed), &got)| has & failed & !got == 0)
+}
+
 pub fn verdict_name(v: Verdict) -> &'static str {
     match v {
         Verdict::None => "none",
@@ -293,6 +301,19 @@ pub fn verdict_name(v: Verdict) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_decision_waits_for_the_report_of_every_fault_a_status_shows() {
+        let resources = [0b111, 0b011];
+        // Robot 0 no longer believes in sensor 2 and the station still counts it: wait.
+        assert!(!reports_in_hand(&resources, &[0b100, 0], &[0, 0]));
+        assert!(reports_in_hand(&resources, &[0b100, 0], &[0b100, 0]));
+        // A sensor the station already dropped (its report was decided) needs nothing more.
+        assert!(reports_in_hand(&resources, &[0, 0b100], &[0, 0]));
+        // Every robot is checked.
+        assert!(!reports_in_hand(&resources, &[0b100, 0b001], &[0b100, 0]));
+        assert!(reports_in_hand(&resources, &[!0b111, !0b011], &[0, 0]), "a status's unused bits are no faults");
+    }
 
     fn paper() -> Scenario {
         Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()

@@ -106,14 +106,16 @@ pub fn run_host(args: &HostArgs) -> Result<String, RunError> {
     Ok(format!("resmon host {}: {} finished; logs in {}", args.name, own.join(", "), run_dir.join("logs").display()))
 }
 
-/// The tunnel's working directory: `zenoh.json5`, and `config/iceoryx2.toml`, which it loads
-/// from its working directory (it has no flag for it).
+/// The tunnel's working directory: its zenoh and iceoryx2 configurations.
 fn write_tunnel_files(dir: &Path, zenoh_config: &str, domain: &str, robots: u32) -> Result<(), RunError> {
     let io = |what: String| move |source| RunError::Io { what, source };
-    std::fs::create_dir_all(dir.join("config")).map_err(io(format!("cannot create {}", dir.display())))?;
-    std::fs::write(dir.join("zenoh.json5"), zenoh_config).map_err(io("cannot write zenoh.json5".into()))?;
+    let iceoryx2_file = dir.join(crate::hosts::ICEORYX2_FILE);
+    if let Some(parent) = iceoryx2_file.parent() {
+        std::fs::create_dir_all(parent).map_err(io(format!("cannot create {}", parent.display())))?;
+    }
+    std::fs::write(dir.join(crate::hosts::ZENOH_FILE), zenoh_config).map_err(io(format!("cannot write {}", crate::hosts::ZENOH_FILE)))?;
     let config = crate::cmd_iceoryx2_config::bridge_config_toml(domain, robots).map_err(|e| RunError::Tunnel(format!("the tunnel's iceoryx2 config: {e}")))?;
-    std::fs::write(dir.join("config").join("iceoryx2.toml"), config).map_err(io("cannot write config/iceoryx2.toml".into()))
+    std::fs::write(&iceoryx2_file, config).map_err(io(format!("cannot write {}", iceoryx2_file.display())))
 }
 
 /// A host failed as a single-host run does ([`crate::cmd_run::check_report`], less the world,
@@ -152,6 +154,12 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     layout.assign(&specs, &ids)?;
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     find_tunnel(&layout.tunnel.command, &bin_dir).map_err(RunError::Tunnel)?;
+    // Each host runs `resmon host` from the binary directory (not this executable, which may be
+    // a program embedding `resmon run`, such as a benchmark).
+    let resmon = bin_dir.join("resmon");
+    if !resmon.is_file() {
+        return Err(RunError::Failed(format!("{} is missing: every simulated host runs `resmon host` from the binary directory", resmon.display())));
+    }
     crate::netns::check_supported()?;
     let swept = crate::netns::sweep_stale()?;
     if swept > 0 {
@@ -169,7 +177,6 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     }
     let simulated = crate::netns::SimulatedHosts::create(&prefix, &layout.host_names())?;
     let address_args: Vec<String> = layout.host_names().iter().filter_map(|h| simulated.address(h).map(|a| format!("{h}={a}"))).collect();
-    let resmon = std::env::current_exe().map_err(|source| RunError::Io { what: "cannot find the resmon executable".into(), source })?;
     if !args.quiet {
         println!("resmon run: {} robots, {} ticks, {} mode, {} simulated hosts ({}), outputs in {}", scenario.robot_count(), scenario.file.team.ticks, args.mode, layout.hosts.len(), address_args.join(", "), run_dir.display());
     }

@@ -1,13 +1,18 @@
 //! Host layouts: the same process set spread over several machines, each with its own iceoryx2
 //! domain, joined by iceoryx2's zenoh link tunnel (one tunnel process per host).
 //!
+//! The tunnel is `resmon_tunnel` (crate `tunnel`), iceoryx2's zenoh link tunnel library with a
+//! cheaper discovery policy than its CLI; it is woken by zenoh arrivals and by every event
+//! service the run's processes notify.
+//!
 //! A layout is a launch file (see [`crate::launch`]) with `[tunnel]` and `[[host]]` tables; with
 //! no `[[process]]` of its own it takes the embedded paper process set:
 //!
 //! ```toml
 //! [tunnel]
-//! command = "iox2-link-tunnel-zenoh"   # resolved against the binary directory, then PATH
-//! poll_ms = 1                          # the tunnel's discovery and propagation period
+//! command = "resmon_tunnel"            # resolved against the binary directory, then PATH
+//! poll_ms = 10                         # propagation when nothing woke the tunnel
+//! discovery_ms = 20                    # how soon a new service is bridged
 //! port = 7447                          # zenoh's TCP port (a host may set its own)
 //! linger_s = 3.0                       # a host's tunnel outlives its processes this long
 //! deadline_ms = 5000                   # lockstep deadline of every process across hosts
@@ -62,10 +67,15 @@ pub struct TunnelSettings {
     /// The tunnel executable: absolute, or looked up in the binary directory, then on PATH.
     #[serde(default = "default_tunnel_command")]
     pub command: String,
-    /// Discovery and propagation period. The tunnel's default, 100 ms, loses most samples above
-    /// 10 Hz and adds 50-100 ms per crossing; 1 ms crosses in about 2 ms.
+    /// Propagation period when nothing wakes the tunnel. It propagates at once when zenoh brings
+    /// data and when a local process notifies any of the run's event services (it listens on
+    /// each), so this only bounds the delay of a sample whose notification was lost.
     #[serde(default = "default_poll_ms")]
     pub poll_ms: u64,
+    /// Discovery period: how soon a new service (a restarted process's, a new neighbour's
+    /// measurements) is bridged.
+    #[serde(default = "default_discovery_ms")]
+    pub discovery_ms: u64,
     /// zenoh's TCP port on hosts that do not set their own.
     #[serde(default = "default_port")]
     pub port: u16,
@@ -79,14 +89,22 @@ pub struct TunnelSettings {
     pub deadline_ms: u64,
 }
 
-/// The tunnel binary of crate `iceoryx2-integrations-zenoh-link-tunnel-cli` 0.10.0.
-pub const TUNNEL_BINARY: &str = "iox2-link-tunnel-zenoh";
+/// The tunnel binary: this workspace's `resmon_tunnel` (iceoryx2's zenoh link tunnel library).
+pub const TUNNEL_BINARY: &str = "resmon_tunnel";
+
+/// Where, in its working directory, the tunnel finds its two configurations.
+pub const ZENOH_FILE: &str = "zenoh.json5";
+pub const ICEORYX2_FILE: &str = "config/iceoryx2.toml";
+
 
 fn default_tunnel_command() -> String {
     TUNNEL_BINARY.into()
 }
 fn default_poll_ms() -> u64 {
-    1
+    10
+}
+fn default_discovery_ms() -> u64 {
+    20
 }
 fn default_port() -> u16 {
     7447
@@ -100,7 +118,7 @@ fn default_deadline_ms() -> u64 {
 
 impl Default for TunnelSettings {
     fn default() -> Self {
-        Self { command: default_tunnel_command(), poll_ms: default_poll_ms(), port: default_port(), linger_s: default_linger_s(), deadline_ms: default_deadline_ms() }
+        Self { command: default_tunnel_command(), poll_ms: default_poll_ms(), discovery_ms: default_discovery_ms(), port: default_port(), linger_s: default_linger_s(), deadline_ms: default_deadline_ms() }
     }
 }
 
@@ -116,6 +134,9 @@ impl TunnelSettings {
         }
         if !(1..=1000).contains(&self.poll_ms) {
             return Err(invalid("tunnel.poll_ms", format!("must be in 1..=1000 ms, got {}", self.poll_ms)));
+        }
+        if !(1..=10_000).contains(&self.discovery_ms) {
+            return Err(invalid("tunnel.discovery_ms", format!("must be in 1..=10000 ms, got {}", self.discovery_ms)));
         }
         if self.port == 0 {
             return Err(invalid("tunnel.port", "must be in 1..=65535, got 0"));
@@ -330,7 +351,12 @@ impl HostLayout {
         ipc_types::validate_run_prefix(&domain).map_err(|e| invalid(format!("host[{index}] ({name}).name"), format!("the domain `{domain}` is not valid: {e}")))?;
         let mut assigned = self.assign(specs, robot_ids)?;
         let mut tunnel = ProcessSpec::new(tunnel_process_name(name), tunnel_program.display().to_string());
-        tunnel.args = vec!["-z".into(), "zenoh.json5".into(), "--poll".into(), self.tunnel.poll_ms.to_string()];
+        tunnel.args = ["--zenoh-config", ZENOH_FILE, "--iceoryx2-config", ICEORYX2_FILE].map(String::from).to_vec();
+        tunnel.args.extend(["--poll-ms".into(), self.tunnel.poll_ms.to_string(), "--discovery-ms".into(), self.tunnel.discovery_ms.to_string()]);
+        let names = ipc_types::ServiceNames::new(prefix).map_err(|e| invalid("prefix", e.to_string()))?;
+        for service in names.notified_event_services(robot_ids.len()).map_err(|e| invalid("prefix", e.to_string()))? {
+            tunnel.args.extend(["--listener".into(), service.as_str().to_string()]);
+        }
         tunnel.cwd = Some(tunnel_dir.to_path_buf());
         // The tunnel creates no ready file; a crashed one is restarted, and the processes it
         // serves only wait for their inputs meanwhile.
@@ -370,7 +396,7 @@ pub fn find_tunnel(command: &str, bin_dir: &Path) -> std::result::Result<PathBuf
         .iter()
         .map(|dir| dir.join(command))
         .find(|p| p.is_file())
-        .ok_or_else(|| format!("the zenoh link tunnel `{command}` is in neither {} nor PATH; install it with `bash scripts/setup-tunnel.sh` (into target/tools/bin) or `cargo install --locked iceoryx2-integrations-zenoh-link-tunnel-cli --version 0.10.0`", bin_dir.display()))
+        .ok_or_else(|| format!("the zenoh link tunnel `{command}` is in neither {} nor PATH; build it with the workspace (`cargo build --release --workspace --bins`)", bin_dir.display()))
 }
 
 #[cfg(test)]
@@ -415,7 +441,7 @@ robots = [6, 7, 8, 9]
     fn a_layout_without_processes_spreads_the_paper_process_set() {
         let layout = HostLayout::from_toml_str(LAYOUT, "test").expect("valid");
         assert_eq!(layout.launch, LaunchFile::from_toml_str(crate::cmd_run::DEFAULT_LAUNCH_TOML).expect("paper"));
-        assert_eq!((layout.tunnel.poll_ms, layout.tunnel.port, layout.tunnel.deadline_ms), (2, 7447, 4000));
+        assert_eq!((layout.tunnel.command.as_str(), layout.tunnel.poll_ms, layout.tunnel.discovery_ms, layout.tunnel.port, layout.tunnel.deadline_ms), ("resmon_tunnel", 2, 20, 7447, 4000));
         let all = specs(&layout);
         let assigned = layout.assign(&all, &ids()).expect("assign");
         let names = |h: &str| assigned[h].iter().map(|s| s.name.clone()).collect::<Vec<_>>();
@@ -433,7 +459,17 @@ robots = [6, 7, 8, 9]
         let plan = layout.plan("team-a", &specs(&layout), &ids(), "p1", &addresses, Path::new("/bin/tunnel"), Path::new("/run/hosts/team-a")).expect("plan");
         assert_eq!(plan.domain, "p1-team-a");
         assert_eq!(plan.specs[0].name, "tunnel-team-a");
-        assert_eq!(plan.specs[0].args, ["-z", "zenoh.json5", "--poll", "2"]);
+        let args = &plan.specs[0].args;
+        assert_eq!(args[..8], ["--zenoh-config", "zenoh.json5", "--iceoryx2-config", "config/iceoryx2.toml", "--poll-ms", "2", "--discovery-ms", "20"]);
+        // Woken by every event service the run's processes notify: 7 channels' events and the
+        // 9 robots' measurement doorbells.
+        let listened: Vec<&str> = args[8..].chunks(2).map(|pair| {
+            assert_eq!(pair[0], "--listener");
+            pair[1].as_str()
+        }).collect();
+        assert_eq!(listened.len(), 7 + 9, "{listened:?}");
+        assert!(listened.contains(&"resmon/p1/world/tick/event") && listened.contains(&"resmon/p1/agent/measurement/doorbell-8"), "{listened:?}");
+        assert!(listened.iter().all(|l| l.starts_with("resmon/p1/")));
         assert_eq!(plan.specs[0].cwd.as_deref(), Some(Path::new("/run/hosts/team-a")));
         assert!(!plan.specs[0].wait_ready);
         assert_eq!(plan.specs.len(), 6);
@@ -466,6 +502,7 @@ robots = [6, 7, 8, 9]
     fn bad_layouts_are_refused_naming_what_is_wrong() {
         let cases: &[(&str, &str, &str)] = &[
             ("poll_ms = 2", "poll_ms = 0", "tunnel.poll_ms"),
+            ("poll_ms = 2", "discovery_ms = 0", "tunnel.discovery_ms"),
             ("deadline_ms = 4000", "deadline_ms = 0", "tunnel.deadline_ms"),
             ("deadline_ms = 4000", "linger_s = -1.0", "tunnel.linger_s"),
             ("deadline_ms = 4000", "colour = 1", "unknown field `colour`"),
@@ -505,7 +542,7 @@ robots = [6, 7, 8, 9]
     fn the_tunnel_is_found_in_the_binary_directory_or_refused_with_how_to_install_it() {
         let dir = tempfile::tempdir().expect("tempdir");
         let err = find_tunnel("no-such-tunnel-binary", dir.path()).expect_err("missing");
-        assert!(err.contains("setup-tunnel.sh") && err.contains("no-such-tunnel-binary"), "{err}");
+        assert!(err.contains("cargo build") && err.contains("no-such-tunnel-binary"), "{err}");
         std::fs::write(dir.path().join("my-tunnel"), "").expect("write");
         assert_eq!(find_tunnel("my-tunnel", dir.path()), Ok(dir.path().join("my-tunnel")));
         assert!(find_tunnel("/nonexistent/tunnel", dir.path()).expect_err("absent").contains("does not exist"));

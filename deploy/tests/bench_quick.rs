@@ -84,6 +84,8 @@ fn quick_ipc_benchmark_produces_every_figure() {
 fn quick_loop_benchmark_produces_every_figure() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().unwrap();
+    // The paper's three-host layout (its tunnel, resmon_tunnel, is in the binary directory).
+    let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/hosts-paper.toml");
     let args = LoopBenchArgs {
         quick: true,
         out: Some(out.path().to_path_buf()),
@@ -93,21 +95,25 @@ fn quick_loop_benchmark_produces_every_figure() {
         piece_iterations: None,
         bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
         cpu_latency: Default::default(),
+        hosts: Some(layout),
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
     println!("{}", report.table);
 
     assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
     let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
-    assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime")]);
+    assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime"), (9, "lockstep-hosts"), (9, "realtime-hosts")]);
     for r in &report.rows {
-        let expected_ticks = if r.mode == "lockstep" { control_loop::QUICK_TICKS } else { control_loop::QUICK_REALTIME_TICKS };
+        let expected_ticks = if r.mode.starts_with("lockstep") { control_loop::QUICK_TICKS } else { control_loop::QUICK_REALTIME_TICKS };
         assert_eq!(r.ticks, expected_ticks, "{r:?}");
         for v in [r.ticks_per_s, r.p50_us, r.p90_us, r.p99_us, r.max_us, r.cpu_us_per_agent_tick, r.agent_cpu_share] {
             assert!(v.is_finite() && v > 0.0, "{r:?}");
         }
         assert!(r.p50_us <= r.p90_us && r.p90_us <= r.p99_us && r.p99_us <= r.max_us, "{r:?}");
         assert!(r.cpu_excludes_startup, "the agents' CPU at readiness was not sampled: {r:?}");
+        if r.mode.ends_with("-hosts") {
+            continue; // their shared memory is in the hosts' namespaces
+        }
         let m = &r.memory;
         assert!(m.world_rss_kib > 0 && m.agent_rss_kib > 0 && m.base_rss_kib > 0 && m.shm_bytes > 0, "{r:?}");
         assert!(m.shm_allocated_bytes > 0, "{r:?}");
@@ -126,5 +132,7 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
     assert!(png_ok(&out.path().join("loop.png")));
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
+    assert!(report.table.contains("late ticks") && report.table.contains("realtime-hosts"), "{}", report.table);
+    assert_eq!(csv.lines().count(), 5, "header and four runs: {csv}");
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }

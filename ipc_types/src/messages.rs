@@ -53,6 +53,13 @@ impl Default for RobotReadings {
 
 /// `WorldTick::flags` bit: the run is over.
 pub const WORLD_TICK_FINAL: u32 = 1;
+/// `WorldTick::flags` bit: the world published this tick after it had the base station's graph
+/// of the previous tick (of start-up, for tick 0). In lockstep that graph is in force for this
+/// tick, and an agent it has not reached yet waits for it: within one host the graph arrives
+/// first, across hosts the graph and the tick travel separately.
+pub const WORLD_TICK_GRAPH_SEEN: u32 = 2;
+/// Every `WorldTick::flags` bit.
+pub const WORLD_TICK_FLAGS: u32 = WORLD_TICK_FINAL | WORLD_TICK_GRAPH_SEEN;
 
 /// One simulation tick as seen by everyone (process_sim -> all).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -68,6 +75,7 @@ pub struct WorldTick {
     /// Number of drones of the monitored swarm (0 for an explicit process).
     pub drone_count: u32,
     /// `WORLD_TICK_FINAL`: the scenario's last tick has passed; receivers flush and exit.
+    /// `WORLD_TICK_GRAPH_SEEN`: the graph of the previous tick was in when this one was sent.
     pub flags: u32,
     /// Pose of each robot: x, y, heading.
     pub poses: [[f64; 3]; MAX_ROBOTS],

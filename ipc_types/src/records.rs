@@ -79,6 +79,10 @@ pub struct ProcessStats {
     /// The world only: wall time of each lockstep tick, from publishing it to every answer.
     #[serde(default)]
     pub tick_latency_us: Option<LatencySummary>,
+    /// The world in realtime mode: ticks whose period ended before every alive agent's command
+    /// of that tick had arrived (the loop did not keep up).
+    #[serde(default)]
+    pub late_ticks: u64,
 }
 
 /// Percentiles of a latency sample, microseconds.

@@ -146,6 +146,12 @@ impl ProcessShell {
         }
     }
 
+    /// The [`Waiter::rechecking_after`] period of this process: [`BRIDGE_RECHECK`] when its run
+    /// spans bridged domains.
+    pub fn bridge_recheck(&self) -> Option<Duration> {
+        (self.names.qos_profile() == QosProfile::Bridged).then_some(BRIDGE_RECHECK)
+    }
+
     /// The lockstep per-tick deadline.
     pub fn deadline(&self) -> Duration {
         Duration::from_millis(self.args.deadline_ms)
@@ -223,7 +229,13 @@ impl WakeupSource for Listener<ipc::Service> {
 pub struct Waiter<'a> {
     waitset: &'a WaitSet<ipc::Service>,
     attached: Vec<(WaitSetGuard<'a, 'a, ipc::Service>, &'a dyn WakeupSource)>,
+    /// See [`Self::rechecking_after`].
+    recheck: Option<Duration>,
 }
+
+/// How soon a bridged process looks again after a wake-up that found its inputs incomplete:
+/// the zenoh link tunnel's propagation period (`--poll 1`).
+pub const BRIDGE_RECHECK: Duration = Duration::from_millis(1);
 
 /// The first timeout of a wait (and after each event), after which all sources are swept.
 pub const SWEEP_SLICE_MIN: Duration = Duration::from_millis(1);
@@ -268,7 +280,18 @@ impl<'a> Waiter<'a> {
                 Ok((guard, source))
             })
             .collect::<Result<_, IpcError>>()?;
-        Ok(Self { waitset, attached })
+        Ok(Self { waitset, attached, recheck: None })
+    }
+
+    /// After a wake-up that left `ready()` false, look again within `recheck` (then at doubling
+    /// intervals) instead of waiting for the next wake-up or the paced sweep. Across a bridge a
+    /// sample and the notification sent after it travel as two services, and the notification
+    /// may arrive first: the sample then comes with no wake-up of its own, and waiting for the
+    /// sweep (up to `WAIT_SLICE`) made ticks across hosts 64 ms long. Within one domain the
+    /// notification always follows the sample, so local runs leave this off.
+    pub fn rechecking_after(mut self, recheck: Option<Duration>) -> Self {
+        self.recheck = recheck;
+        self
     }
 
     /// Consumes the wake-ups of every source (see the type's documentation).
@@ -324,8 +347,18 @@ impl<'a> Waiter<'a> {
                 self.sweep();
                 last_sweep = Instant::now();
             }
-            slice = if fired { first_slice } else { (slice * 2).min(WAIT_SLICE) };
+            slice = next_slice(fired, self.recheck, first_slice, slice);
         }
+    }
+}
+
+/// The timeout of a wait's next round: after a wake-up the pace's first slice (or the recheck
+/// period, if shorter), after a timeout twice the last one, at most `WAIT_SLICE`.
+fn next_slice(fired: bool, recheck: Option<Duration>, first_slice: Duration, slice: Duration) -> Duration {
+    match (fired, recheck) {
+        (true, Some(recheck)) => recheck.min(first_slice),
+        (true, None) => first_slice,
+        (false, _) => (slice * 2).min(WAIT_SLICE),
     }
 }
 
@@ -350,6 +383,24 @@ pub fn init_logging() {
 mod tests {
     use super::*;
     use clap::Parser;
+
+    #[test]
+    fn a_bridged_wait_looks_again_soon_after_a_wake_up_that_found_nothing() {
+        let ms = Duration::from_millis;
+        // Local: after a wake-up the paced slice; timeouts double it up to WAIT_SLICE.
+        assert_eq!(next_slice(true, None, ms(20), ms(3)), ms(20));
+        assert_eq!(next_slice(false, None, ms(20), ms(20)), WAIT_SLICE);
+        // Bridged: the recheck period after a wake-up, then doubling: 1, 2, 4, ... 25 ms.
+        let mut slice = next_slice(true, Some(BRIDGE_RECHECK), ms(20), ms(20));
+        let mut seen = vec![slice];
+        while slice < WAIT_SLICE {
+            slice = next_slice(false, Some(BRIDGE_RECHECK), ms(20), slice);
+            seen.push(slice);
+        }
+        assert_eq!(seen, [ms(1), ms(2), ms(4), ms(8), ms(16), ms(25)]);
+        // A pace shorter than the recheck period wins.
+        assert_eq!(next_slice(true, Some(ms(5)), ms(2), ms(2)), ms(2));
+    }
 
     #[derive(Debug, clap::Parser)]
     struct Cli {

@@ -255,6 +255,30 @@ impl ServiceNames {
     pub fn event(&self, channel: Channel) -> &ServiceName {
         &self.event[channel.index()]
     }
+
+    /// The doorbell of robot index `robot` on a [`Channel::per_sender`] channel:
+    /// `resmon/<prefix>/<channel path>/doorbell-<robot>`, an event service the robots it follows
+    /// ring after publishing.
+    pub fn doorbell(&self, channel: Channel, robot: usize) -> Result<ServiceName, PrefixError> {
+        let text = format!("{}/doorbell-{robot}", self.publish_subscribe(channel).as_str());
+        ServiceName::new(&text).map_err(|_| PrefixError::TooLong { prefix: self.prefix.clone(), len: text.len() })
+    }
+
+    /// Every event service a run's processes notify: the paired event of each channel that has
+    /// one, and every robot's doorbell on the per-sender channels.
+    pub fn notified_event_services(&self, robot_count: usize) -> Result<Vec<ServiceName>, PrefixError> {
+        let mut out = Vec::new();
+        for c in Channel::ALL {
+            if c.per_sender() {
+                for robot in 0..robot_count {
+                    out.push(self.doorbell(c, robot)?);
+                }
+            } else {
+                out.push(*self.event(c));
+            }
+        }
+        Ok(out)
+    }
 }
 
 /// How a run sizes its services.

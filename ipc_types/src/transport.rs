@@ -619,12 +619,8 @@ fn data_service_name(names: &ServiceNames, channel: Channel, sender: Option<usiz
     }
 }
 
-/// The doorbell of robot index `robot` on a [`Channel::per_sender`] channel:
-/// `resmon/<prefix>/<channel path>/doorbell-<robot>`, an event service the robots it follows
-/// ring after publishing.
 fn doorbell_name(names: &ServiceNames, channel: Channel, robot: usize) -> Result<ServiceName, IpcError> {
-    let text = format!("{}/doorbell-{robot}", names.publish_subscribe(channel).as_str());
-    ServiceName::new(&text).map_err(|e| IpcError::Service { service: text.clone(), operation: "name a doorbell", source: Box::new(e) })
+    names.doorbell(channel, robot).map_err(|e| IpcError::Service { service: format!("{}/doorbell-{robot}", names.publish_subscribe(channel).as_str()), operation: "name a doorbell", source: Box::new(e) })
 }
 
 /// Robot `robot`'s doorbell on the [`Channel::per_sender`] channel of `T`: the listener a

@@ -394,8 +394,8 @@ impl Validate for WorldTick {
         finite("time_s", self.time_s)?;
         equals("robot_count", self.robot_count, n)?;
         at_most("drone_count", self.drone_count, (crate::MAX_STATE / 3) as u32)?;
-        if self.flags & !crate::messages::WORLD_TICK_FINAL != 0 {
-            return Err(InvalidMessage::OutOfRange { field: "flags".into(), value: self.flags as u64, limit: 2 * crate::messages::WORLD_TICK_FINAL as u64 });
+        if self.flags & !crate::messages::WORLD_TICK_FLAGS != 0 {
+            return Err(InvalidMessage::OutOfRange { field: "flags".into(), value: self.flags as u64, limit: crate::messages::WORLD_TICK_FLAGS as u64 + 1 });
         }
         let poses = self.poses[..n as usize].as_flattened();
         if let Some(at) = poses.iter().position(|v| !v.is_finite()) {

@@ -717,12 +717,16 @@ fn qos_fits_the_team() {
 }
 
 #[test]
-fn world_tick_flags_beyond_final_are_rejected() {
+fn world_tick_flags_beyond_the_known_bits_are_rejected() {
     let ctx = ValidationContext::new(2, 1, 3, 4).unwrap();
     let mut t = WorldTick::zeroed();
     t.robot_count = 2;
-    t.flags = crate::WORLD_TICK_FINAL;
-    assert!(t.validate(&ctx).is_ok());
-    t.flags = 2;
-    assert_eq!(t.validate(&ctx).unwrap_err().field(), "flags");
+    for ok in [crate::WORLD_TICK_FINAL, crate::WORLD_TICK_GRAPH_SEEN, crate::WORLD_TICK_FINAL | crate::WORLD_TICK_GRAPH_SEEN] {
+        t.flags = ok;
+        assert!(t.validate(&ctx).is_ok(), "flags {ok}");
+    }
+    for bad in [4, 5, 1 << 31] {
+        t.flags = bad;
+        assert_eq!(t.validate(&ctx).unwrap_err().field(), "flags", "flags {bad}");
+    }
 }

@@ -256,7 +256,8 @@ impl Reference for WorldTick {
         if self.drone_count as usize > MAX_STATE / 3 {
             v.add("drone_count");
         }
-        if self.flags & !WORLD_TICK_FINAL != 0 {
+        // The two flag bits, written out: the reference does not reuse the library's mask.
+        if self.flags & !(1 | 2) != 0 {
             v.add("flags");
         }
         for (i, pose) in self.poses[..n].iter().enumerate() {
@@ -437,7 +438,7 @@ fn valid_tick(run: &Run, rng: &mut SplitMix) -> Box<WorldTick> {
     t.time_s = rng.finite();
     t.robot_count = run.robots;
     t.drone_count = rng.below(MAX_STATE as u64 / 3 + 1) as u32;
-    t.flags = rng.below(2) as u32 * WORLD_TICK_FINAL;
+    t.flags = rng.below(4) as u32;
     for i in 0..MAX_ROBOTS {
         if i < n {
             t.poses[i] = [rng.finite(), rng.finite(), rng.finite()];
@@ -640,7 +641,7 @@ impl Mutate for WorldTick {
             1 => self.time_s = m.f64(),
             2 => self.robot_count = m.u32(run.robots),
             3 => self.drone_count = m.u32(MAX_STATE as u32 / 3),
-            4 => self.flags = m.u32(WORLD_TICK_FINAL + 1),
+            4 => self.flags = m.u32(4),
             5 => self.poses[robot][m.raw as usize % 3] = m.f64(),
             6 | 7 => {
                 let r = &mut self.readings[robot];

@@ -6,7 +6,7 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL};
+use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
 use process_sim::world::World;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -55,7 +55,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Statuses matter only for the hellos: the inbox closes after start-up, so the agents'
     // statuses of every tick do not wake the world.
     let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
-    let startup_waiter = Waiter::new(&waitset, &[&commands, &statuses, &graphs])?;
+    let startup_waiter = Waiter::new(&waitset, &[&commands, &statuses, &graphs])?.rechecking_after(shell.bridge_recheck());
     let end = startup_waiter.wait_until(startup, || {
         statuses.drain(&ctx, |m| {
             if m.tick == HELLO_TICK {
@@ -74,7 +74,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Woken once a tick, by the base station's graph: it decides a tick only with every alive
     // robot's status, and a robot sends its command before its status, so the commands are
     // queued by then (a late one is found on the next look, at most 25 ms later).
-    let waiter = Waiter::new(&waitset, &[&graphs])?;
+    let waiter = Waiter::new(&waitset, &[&graphs])?.rechecking_after(shell.bridge_recheck());
     match end {
         WaitEnd::Ready => info!("all {n} agents and the base station are up"),
         WaitEnd::Terminate => return Ok(()),
@@ -84,6 +84,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let ticks = s.file.team.ticks;
     let period = Duration::from_secs_f64(s.file.team.time_step);
     let mut deadline_misses = 0u64;
+    let mut late_ticks = 0u64;
     let mut msg = Box::new(WorldTick::zeroed());
     let mut truth = Box::new(WorldTruth::zeroed());
     let started = Instant::now();
@@ -92,7 +93,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     for t in 0..ticks {
         let tick_started = Instant::now();
         let readings = world.sense();
-        fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, 0)?;
+        // Lockstep: the base station's graph of tick t-1 (of start-up, for tick 0) is in force
+        // at tick t; say whether we had it, so agents across hosts wait for it.
+        let graph_seen = decided.is_some_and(|d| if t == 0 { true } else { d != u64::MAX && d + 1 >= t });
+        fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, if graph_seen { WORLD_TICK_GRAPH_SEEN } else { 0 })?;
         truth.tick = t;
         truth.time_s = world.time();
         truth.set_state(world.state().as_slice())?;
@@ -129,6 +133,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 deadline_misses += 1;
                 warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
             }
+            WaitEnd::Deadline if answered & alive != alive => late_ticks += 1,
             _ => {}
         }
         tick_times_us.push(tick_started.elapsed().as_secs_f64() * 1e6);
@@ -141,7 +146,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     tick_out.send(&msg)?;
     records.flush()?;
     let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
-    let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, ..Default::default() };
+    let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, late_ticks, ..Default::default() };
     for st in [commands.stats(), statuses_stats, graphs.stats()] {
         stats.absorb(&st);
     }

@@ -206,7 +206,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Woken once a tick, by the world, it drains every channel then: each connection queues at
     // most a tick or two of samples, well within its depth, and the processes of the loop do
     // not pay a wake-up syscall for the recorder on every message.
-    let waiter = Waiter::new(&waitset, &[&inboxes.ticks])?;
+    let waiter = Waiter::new(&waitset, &[&inboxes.ticks])?.rechecking_after(shell.bridge_recheck());
     let (tx, rx) = crossbeam::channel::bounded::<Captured>(args.queue_capacity);
     let writer_thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || write_loop(writer, rx))?;
     shell.signal_ready()?;

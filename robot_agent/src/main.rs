@@ -5,7 +5,7 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL};
+use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
 use std::collections::BTreeMap;
@@ -52,10 +52,24 @@ pub fn graph_in_force(g: &DesiredGraph) -> GraphInForce {
 }
 
 /// Adopts `g` if its epoch is newer (converting only then: the base station republishes the
-/// graph every tick).
-fn adopt_if_newer(core: &mut AgentCore, g: &DesiredGraph) {
+/// graph every tick), and notes the tick it was decided at in `decided` (a start-up graph, sent
+/// again by a restarted base station, does not take back a decided one).
+fn take_graph(core: &mut AgentCore, decided: &mut Option<u64>, g: &DesiredGraph) {
+    if !(g.decided_tick == u64::MAX && decided.is_some_and(|d| d != u64::MAX)) {
+        *decided = Some(g.decided_tick);
+    }
     if core.would_adopt(g.epoch) {
         core.adopt_graph(graph_in_force(g));
+    }
+}
+
+/// Whether a graph decided at tick `decided` (`u64::MAX`: at start-up) is the one in force at
+/// tick `t` or a newer one: the base station's graph of tick t-1 is in force at tick t.
+fn graph_covers(decided: Option<u64>, t: u64) -> bool {
+    match decided {
+        None => false,
+        Some(u64::MAX) => t == 0,
+        Some(d) => d + 1 >= t,
     }
 }
 
@@ -89,7 +103,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // graph in force for tick t is published before WorldTick(t) (the world waits for it), and
     // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
     // skip the wake-up syscall.
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &doorbell])?;
+    let waiter = Waiter::new(&waitset, &[&ticks_in, &doorbell])?.rechecking_after(shell.bridge_recheck());
     let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
     let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
     restore_after_restart(&mut core, &records_path, &state_path);
@@ -111,13 +125,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut follow_failures = 0u64;
     let mut cpu_ms_at_first_tick: Option<f64> = None;
     let mut input = TickInput::default();
+    // decided_tick of the newest graph received.
+    let mut graph_decided: Option<u64> = None;
+    let lockstep = shell.args.mode == Mode::Lockstep;
     let (mut tick_pace, mut shares_pace) = (WaitPace::default(), WaitPace::default());
     loop {
         input.pending = false;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // A restarted neighbour gets our last measurement from the history.
             let _ = share_out.update_connections();
-            graphs_in.drain(&ctx, |g| adopt_if_newer(&mut core, g));
+            graphs_in.drain(&ctx, |g| take_graph(&mut core, &mut graph_decided, g));
             acks_in.drain(&ctx, |a| {
                 if a.robot as usize == me {
                     core.acknowledge(a.sensor as usize, a.report_id);
@@ -128,7 +145,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             if input.pending {
                 // The graph in force at this tick was published before it: one that arrived
                 // between the drains above must not be missed.
-                graphs_in.drain(&ctx, |g| adopt_if_newer(&mut core, g));
+                graphs_in.drain(&ctx, |g| take_graph(&mut core, &mut graph_decided, g));
             }
             let neighbours = core.graph_neighbours();
             if let Err(e) = shares_in.follow(&shell.node, neighbours).and_then(|_| share_out.set_doorbells(&shell.node, neighbours)) {
@@ -138,15 +155,20 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             collect_shares(&shares_in, &ctx, u128::MAX, me, &core, &mut shared);
-            input.pending
+            // Lockstep: with the graph in force too (across hosts it may come after the tick).
+            input.pending && !(lockstep && input.graph_seen && !graph_covers(graph_decided, input.tick))
         })?;
         shell.heartbeat();
         match end {
             WaitEnd::Terminate => break,
-            WaitEnd::Deadline => {
+            WaitEnd::Deadline if !input.pending => {
                 // Re-announce: a world that started after our hello still hears us.
                 status_out.send(&status)?;
                 continue;
+            }
+            WaitEnd::Deadline => {
+                deadline_misses += 1;
+                warn!("tick {}: the graph in force did not arrive (newest decided at tick {graph_decided:?}); going on with epoch {}", input.tick, core.epoch());
             }
             WaitEnd::Ready => {}
         }
@@ -255,6 +277,8 @@ struct TickInput {
     tick: u64,
     /// The world's final tick: flush and exit.
     last: bool,
+    /// The world had the graph in force at this tick when it sent it (`WORLD_TICK_GRAPH_SEEN`).
+    graph_seen: bool,
     poses: Vec<[f64; 3]>,
     own: RobotReadings,
 }
@@ -269,6 +293,7 @@ impl TickInput {
         self.pending = true;
         self.tick = t.tick;
         self.last = is_final;
+        self.graph_seen = t.flags & WORLD_TICK_GRAPH_SEEN != 0;
         self.poses.clear();
         self.poses.extend_from_slice(&t.poses[..robots]);
         self.own = t.readings[me];
@@ -314,4 +339,23 @@ fn collect_shares(inbox: &SenderInboxes<SharedMeasurement>, ctx: &ipc_types::Val
             list.push(Rows { robot, sensors: m.sensors, values: m.values().to_vec() });
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::graph_covers;
+
+    #[test]
+    fn the_graph_of_the_previous_tick_covers_a_tick() {
+        // Nothing received yet: no tick is covered.
+        assert!(!graph_covers(None, 0));
+        // The start-up graph is in force at tick 0 only.
+        assert!(graph_covers(Some(u64::MAX), 0));
+        assert!(!graph_covers(Some(u64::MAX), 1));
+        // The graph decided at tick t-1 is in force at tick t; a newer one covers it too.
+        assert!(graph_covers(Some(4), 5));
+        assert!(graph_covers(Some(5), 5));
+        assert!(!graph_covers(Some(3), 5));
+        assert!(graph_covers(Some(0), 0) && graph_covers(Some(0), 1) && !graph_covers(Some(0), 2));
+    }
 }

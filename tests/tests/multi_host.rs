@@ -1,8 +1,7 @@
 //! The paper experiment across hosts: `resmon run --hosts` with the base station, world and
 //! recorder on one simulated host and the nine agents on two others (network namespaces joined
 //! by iceoryx2's zenoh link tunnel) gives the single-host run's decisions and time series.
-//! Needs root (namespaces) and the tunnel in target/tools/bin (`bash scripts/setup-tunnel.sh`,
-//! which scripts/test.sh runs).
+//! Needs root (network namespaces) and iproute2, which scripts/setup-system.sh installs.
 
 mod common;
 
@@ -14,17 +13,6 @@ use std::time::Duration;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
-}
-
-/// PATH with the tunnel installed by scripts/setup-tunnel.sh in front.
-fn path_with_tunnel() -> String {
-    let tools = workspace().join("target/tools/bin");
-    assert!(
-        tools.join("iox2-link-tunnel-zenoh").is_file(),
-        "{}/iox2-link-tunnel-zenoh is missing: run `bash scripts/setup-tunnel.sh` (scripts/test.sh does)",
-        tools.display()
-    );
-    format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default())
 }
 
 fn layout() -> String {
@@ -53,9 +41,8 @@ fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
     let _sweep = SweepOnDrop;
     let dir = tempfile::tempdir().unwrap();
     let (single, hosts) = (dir.path().join("single"), dir.path().join("hosts"));
-    let path = path_with_tunnel();
     let layout = layout();
-    let mut spread = RunChild::start(&binary("resmon"), &hosts, &unique_prefix("h"), &["--hosts", &layout], &[("PATH", &path)]).expect("resmon starts");
+    let mut spread = RunChild::start(&binary("resmon"), &hosts, &unique_prefix("h"), &["--hosts", &layout], &[]).expect("resmon starts");
     let mut local = ResmonRun::start(&single, &[]);
     let (status, stdout, stderr) = local.wait(Duration::from_secs(900));
     assert!(status.success(), "single-host run failed:\n{stdout}\n{stderr}");
@@ -78,8 +65,8 @@ fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
     for (host, processes) in shares {
         assert!(hosts.join(format!("hosts/{host}/config/iceoryx2.toml")).is_file(), "{host}'s tunnel config");
         let tunnel_log = log(&format!("tunnel-{host}.log"));
-        assert!(tunnel_log.contains("Tunnel started"), "tunnel of {host}:\n{tunnel_log}");
-        assert!(!tunnel_log.contains("Failed to bridge"), "tunnel of {host}:\n{tunnel_log}");
+        assert!(tunnel_log.contains("resmon_tunnel: started"), "tunnel of {host}:\n{tunnel_log}");
+        assert!(!tunnel_log.contains("failed"), "tunnel of {host}:\n{tunnel_log}");
         for p in processes {
             let text = log(&format!("{p}.log"));
             assert!(text.contains(&format!("--domain {}-{host}", spread.prefix)) && text.contains("--qos bridged"), "{p} on {host}:\n{text}");
@@ -98,7 +85,6 @@ fn without_the_rights_to_make_namespaces_the_run_says_so_and_stops() {
         .arg(binary("resmon"))
         .args(["run", "--hosts", &layout(), "--quiet", "--prefix", &unique_prefix("n"), "--out"])
         .arg(&out)
-        .env("PATH", path_with_tunnel())
         .output()
         .expect("setpriv runs");
     let stderr = String::from_utf8_lossy(&result.stderr);

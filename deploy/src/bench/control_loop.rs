@@ -84,6 +84,11 @@ pub struct LoopBenchArgs {
     pub bin_dir: Option<PathBuf>,
     #[command(flatten)]
     pub cpu_latency: crate::cpu_latency::CpuLatencyArg,
+    /// Also run the team a host layout spreads (as many robots as its hosts list) across its
+    /// simulated hosts (`resmon run --hosts`), in lockstep and in realtime: the cost of crossing
+    /// hosts through the zenoh link tunnel, beside the single-host figures of the same team.
+    #[arg(long, value_name = "LAYOUT")]
+    pub hosts: Option<PathBuf>,
 }
 
 /// Peak memory of one run.
@@ -103,7 +108,7 @@ pub struct Memory {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopRow {
     pub robots: usize,
-    /// "lockstep" or "realtime".
+    /// "lockstep" or "realtime", with "-hosts" across the simulated hosts of `--hosts`.
     pub mode: &'static str,
     pub ticks: u64,
     pub ticks_per_s: f64,
@@ -119,6 +124,9 @@ pub struct LoopRow {
     /// then include start-up.
     pub cpu_excludes_startup: bool,
     pub deadline_misses: u64,
+    /// Realtime: ticks that ended before every command of the tick had arrived.
+    pub late_ticks: u64,
+    /// Peak memory (not sampled across hosts: their shared memory is in their namespaces).
     pub memory: Memory,
 }
 
@@ -177,13 +185,26 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     let latency = args.cpu_latency.hold()?;
     let mut rows = Vec::new();
     let mut pieces = Vec::new();
+    let hosts_team = args.hosts.as_deref().map(layout_team_size).transpose()?;
+    let mut robots = robots;
+    if let Some(n) = hosts_team.filter(|n| !robots.contains(n)) {
+        // The single-host figures of the team the layout spreads, to compare with.
+        robots.push(n);
+    }
     for &n in &robots {
         let scenario = generated_scenario(n, ticks)?;
         pieces.extend(time_pieces(&scenario, piece_iterations)?);
-        rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir)?);
+        rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir, None)?);
     }
     let smallest = robots.iter().copied().min().unwrap_or(9);
-    rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir)?);
+    rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, None)?);
+    if let (Some(layout), Some(n)) = (args.hosts.as_deref(), hosts_team) {
+        if smallest != n {
+            rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, None)?);
+        }
+        rows.push(run_team(&generated_scenario(n, ticks)?, Mode::Lockstep, &out_dir, &bin_dir, Some(layout))?);
+        rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, Some(layout))?);
+    }
 
     let files = vec![out_dir.join("loop.csv"), out_dir.join("loop_pieces.csv"), out_dir.join("loop_memory.csv"), out_dir.join("loop.png")];
     super::write_file(&files[0], &loop_csv(&rows))?;
@@ -295,10 +316,29 @@ fn read_stats(run_dir: &Path, process: &str) -> Result<ProcessStats, BenchError>
     serde_json::from_str(&text).map_err(|e| BenchError::Missing(format!("{}: {e}", path.display())))
 }
 
-/// Runs the process set once on `scenario` and collects its figures.
-fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> Result<LoopRow, BenchError> {
+/// The team size a host layout spreads: the robots its hosts list (the generated team's ids
+/// are 1..=N, so they must be exactly those).
+fn layout_team_size(layout: &Path) -> Result<usize, BenchError> {
+    let layout = crate::hosts::HostLayout::load(layout).map_err(|e| BenchError::Argument(format!("--hosts: {e}")))?;
+    let ids: std::collections::BTreeSet<u32> = layout.hosts.iter().flat_map(|h| h.robots.iter().copied()).collect();
+    let n = ids.len();
+    if n < 2 || ids != (1..=n as u32).collect() {
+        return Err(BenchError::Argument(format!("--hosts: the layout's hosts must list robots 1..=N with N >= 2, found {ids:?}")));
+    }
+    Ok(n)
+}
+
+/// Runs the process set once on `scenario` (across the simulated hosts of `hosts`, if given)
+/// and collects its figures.
+fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, hosts: Option<&Path>) -> Result<LoopRow, BenchError> {
     let n = scenario.robot_count();
-    let run_dir = out_dir.join(format!("run-{mode}-{n}"));
+    let label = match (mode, hosts.is_some()) {
+        (Mode::Lockstep, false) => "lockstep",
+        (Mode::Realtime, false) => "realtime",
+        (Mode::Lockstep, true) => "lockstep-hosts",
+        (Mode::Realtime, true) => "realtime-hosts",
+    };
+    let run_dir = out_dir.join(format!("run-{label}-{n}"));
     let _ = std::fs::remove_dir_all(&run_dir);
     std::fs::create_dir_all(&run_dir).map_err(BenchError::io(format!("cannot create {}", run_dir.display())))?;
     let scenario_path = out_dir.join(format!("scenario-{n}-robots-{}-ticks.toml", scenario.file.team.ticks));
@@ -314,7 +354,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
         bin_dir: Some(bin_dir.to_path_buf()),
         prefix: Some(guard.prefix.clone()),
         cpu_latency: Default::default(),
-        hosts: None,
+        hosts: hosts.map(Path::to_path_buf),
     };
     let result = cmd_run::run(&args);
     let sampled = sampler.finish();
@@ -332,7 +372,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
     let loop_s = if latency.per_second > 0.0 { latency.count as f64 / latency.per_second } else { f64::NAN };
     Ok(LoopRow {
         robots: n,
-        mode: if mode == Mode::Lockstep { "lockstep" } else { "realtime" },
+        mode: label,
         ticks: latency.count,
         ticks_per_s: latency.per_second,
         p50_us: latency.p50_us,
@@ -343,6 +383,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path) -> 
         agent_cpu_share: loop_cpu_ns / 1e9 / n as f64 / loop_s,
         cpu_excludes_startup,
         deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
+        late_ticks: world.late_ticks,
         memory: Memory {
             world_rss_kib: world.max_rss_kib,
             agent_rss_kib: agents.iter().map(|a| a.max_rss_kib).max().unwrap_or(0),
@@ -568,7 +609,8 @@ fn pieces_csv(pieces: &[PieceRow]) -> String {
 
 fn memory_csv(rows: &[LoopRow]) -> String {
     let mut s = String::from("robots,mode,world_rss_kib,agent_rss_kib_max,base_rss_kib,shm_bytes,shm_allocated_bytes\n");
-    for r in rows {
+    // Across hosts the shared memory is in the hosts' namespaces, not sampled.
+    for r in rows.iter().filter(|r| !r.mode.ends_with("-hosts")) {
         let m = &r.memory;
         s.push_str(&format!("{},{},{},{},{},{},{}\n", r.robots, r.mode, m.world_rss_kib, m.agent_rss_kib, m.base_rss_kib, m.shm_bytes, m.shm_allocated_bytes));
     }
@@ -611,16 +653,18 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
                 format!("{:.1}{}", r.cpu_us_per_agent_tick, if r.cpu_excludes_startup { "" } else { " (incl. start-up)" }),
                 format!("{:.2} %", 100.0 * r.agent_cpu_share),
                 r.deadline_misses.to_string(),
+                if r.mode.starts_with("realtime") { r.late_ticks.to_string() } else { "-".into() },
                 target(r),
             ]
         })
         .collect();
-    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "target"], &body));
+    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "late ticks", "target"], &body));
 
     out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 50 ms):\n");
     let kib = |k: u64| human_bytes(k as f64 * 1024.0);
     let body: Vec<Vec<String>> = rows
         .iter()
+        .filter(|r| !r.mode.ends_with("-hosts"))
         .map(|r| {
             let m = &r.memory;
             let agent_ok = if m.agent_rss_kib < 30 * 1024 { "met" } else { "NOT met" };
@@ -777,8 +821,11 @@ mod tests {
             agent_cpu_share: 0.1,
             cpu_excludes_startup: true,
             deadline_misses: 0,
+            late_ticks: 0,
             memory: Memory::default(),
         };
+        let across = LoopRow { mode: "lockstep-hosts", ticks_per_s: 20.0, ..row.clone() };
+        assert_eq!(memory_csv(&[row.clone(), across]).lines().count(), 2, "rows across hosts have no memory figures");
         assert_eq!(loop_csv(&[row]), "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick\n9,lockstep,123.5,1.0,3.0,5.0\n");
     }
 }
