@@ -151,6 +151,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
             let end = waiter.wait_until_paced(Instant::now() + shell.deadline(), &mut status_pace, || {
+                // A restarted agent's hello wakes us: it gets the graph in force from the
+                // history, which it waits for before answering this tick.
+                let _ = graph_out.update_connections();
                 statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard, &mut believed_failed));
                 reports_in.drain(&ctx, |r| {
                     reported[r.robot as usize] |= 1 << r.sensor;
