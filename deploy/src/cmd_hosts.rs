@@ -233,11 +233,7 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     let mut others_deadline: Option<Instant> = None;
     loop {
         progress.update();
-        for h in hosts.iter_mut().filter(|h| h.exit.is_none()) {
-            if let Ok(Some(status)) = h.child.try_wait() {
-                h.exit = Some(status);
-            }
-        }
+        reap_exited(&mut hosts);
         if hosts.iter().all(|h| h.exit.is_some()) {
             break;
         }
@@ -270,6 +266,15 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     Ok((summary, run_dir))
 }
 
+/// Notes the exit of every host that has ended.
+fn reap_exited(hosts: &mut [HostProcess]) {
+    for h in hosts.iter_mut().filter(|h| h.exit.is_none()) {
+        if let Ok(Some(status)) = h.child.try_wait() {
+            h.exit = Some(status);
+        }
+    }
+}
+
 /// SIGTERM to every host still running (each stops its processes and tunnel), SIGKILL after
 /// `grace`.
 fn stop_hosts(hosts: &mut [HostProcess], grace: Duration) {
@@ -278,11 +283,7 @@ fn stop_hosts(hosts: &mut [HostProcess], grace: Duration) {
     }
     let until = Instant::now() + grace;
     while Instant::now() < until && hosts.iter().any(|h| h.exit.is_none()) {
-        for h in hosts.iter_mut().filter(|h| h.exit.is_none()) {
-            if let Ok(Some(status)) = h.child.try_wait() {
-                h.exit = Some(status);
-            }
-        }
+        reap_exited(hosts);
         std::thread::sleep(Duration::from_millis(50));
     }
     for h in hosts.iter_mut().filter(|h| h.exit.is_none()) {

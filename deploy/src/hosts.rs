@@ -12,7 +12,7 @@
 //! [tunnel]
 //! command = "resmon_tunnel"            # resolved against the binary directory, then PATH
 //! poll_ms = 10                         # propagation when nothing woke the tunnel
-//! discovery_ms = 20                    # how soon a new service is bridged
+//! discovery_ms = 250                   # how soon a new service is bridged
 //! port = 7447                          # zenoh's TCP port (a host may set its own)
 //! linger_s = 3.0                       # a host's tunnel outlives its processes this long
 //! deadline_ms = 5000                   # lockstep deadline of every process across hosts
@@ -72,8 +72,10 @@ pub struct TunnelSettings {
     /// each), so this only bounds the delay of a sample whose notification was lost.
     #[serde(default = "default_poll_ms")]
     pub poll_ms: u64,
-    /// Discovery period: how soon a new service (a restarted process's, a new neighbour's
-    /// measurements) is bridged.
+    /// Discovery period: how soon a new service is bridged (services appear at start-up; a
+    /// restarted process reopens existing ones). A discovery lists and parses every service of
+    /// the domain: every 20 ms, three tunnels still took over a core, and a lockstep tick across
+    /// hosts 17-22 ms; every 250 ms, 4.9 ms.
     #[serde(default = "default_discovery_ms")]
     pub discovery_ms: u64,
     /// zenoh's TCP port on hosts that do not set their own.
@@ -104,7 +106,7 @@ fn default_poll_ms() -> u64 {
     10
 }
 fn default_discovery_ms() -> u64 {
-    20
+    250
 }
 fn default_port() -> u16 {
     7447
@@ -278,7 +280,6 @@ impl HostLayout {
     /// Which host each expanded process runs on: every process on exactly one host, every name
     /// and robot a host lists in the launch file's expansion.
     pub fn assign(&self, specs: &[ProcessSpec], robot_ids: &[u32]) -> Result<BTreeMap<String, Vec<ProcessSpec>>> {
-        let mut placed: BTreeMap<&str, &str> = BTreeMap::new();
         let mut out: BTreeMap<String, Vec<ProcessSpec>> = self.hosts.iter().map(|h| (h.name.clone(), Vec::new())).collect();
         for (i, h) in self.hosts.iter().enumerate() {
             for p in &h.processes {
@@ -296,10 +297,7 @@ impl HostLayout {
             let on: Vec<&HostSpec> = self.hosts.iter().filter(|h| h.processes.contains(&spec.name) || spec.robot.is_some_and(|r| h.robots.contains(&r))).collect();
             match on.as_slice() {
                 [] => return Err(invalid("host", format!("process `{}` runs on no host", spec.name))),
-                [h] => {
-                    placed.insert(&spec.name, &h.name);
-                    out.get_mut(&h.name).expect("every host has an entry").push(spec.clone());
-                }
+                [h] => out.get_mut(&h.name).expect("every host has an entry").push(spec.clone()),
                 many => return Err(invalid("host", format!("process `{}` is on more than one host: {}", spec.name, many.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", ")))),
             }
         }
@@ -441,7 +439,7 @@ robots = [6, 7, 8, 9]
     fn a_layout_without_processes_spreads_the_paper_process_set() {
         let layout = HostLayout::from_toml_str(LAYOUT, "test").expect("valid");
         assert_eq!(layout.launch, LaunchFile::from_toml_str(crate::cmd_run::DEFAULT_LAUNCH_TOML).expect("paper"));
-        assert_eq!((layout.tunnel.command.as_str(), layout.tunnel.poll_ms, layout.tunnel.discovery_ms, layout.tunnel.port, layout.tunnel.deadline_ms), ("resmon_tunnel", 2, 20, 7447, 4000));
+        assert_eq!((layout.tunnel.command.as_str(), layout.tunnel.poll_ms, layout.tunnel.discovery_ms, layout.tunnel.port, layout.tunnel.deadline_ms), ("resmon_tunnel", 2, 250, 7447, 4000));
         let all = specs(&layout);
         let assigned = layout.assign(&all, &ids()).expect("assign");
         let names = |h: &str| assigned[h].iter().map(|s| s.name.clone()).collect::<Vec<_>>();
@@ -460,7 +458,7 @@ robots = [6, 7, 8, 9]
         assert_eq!(plan.domain, "p1-team-a");
         assert_eq!(plan.specs[0].name, "tunnel-team-a");
         let args = &plan.specs[0].args;
-        assert_eq!(args[..8], ["--zenoh-config", "zenoh.json5", "--iceoryx2-config", "config/iceoryx2.toml", "--poll-ms", "2", "--discovery-ms", "20"]);
+        assert_eq!(args[..8], ["--zenoh-config", "zenoh.json5", "--iceoryx2-config", "config/iceoryx2.toml", "--poll-ms", "2", "--discovery-ms", "250"]);
         // Woken by every event service the run's processes notify: 7 channels' events and the
         // 9 robots' measurement doorbells.
         let listened: Vec<&str> = args[8..].chunks(2).map(|pair| {

@@ -9,7 +9,8 @@
 //! 2-core machine, and at any poll or in reactive mode a lockstep tick across three hosts took
 //! 80 ms (profiled with perf: TOML parsing and Debug formatting in `Link::discover`). This one
 //! propagates on every wake-up (zenoh arrivals, the run's local notifications, the poll period)
-//! and discovers only every `--discovery-ms`.
+//! and discovers only every `--discovery-ms` (250 ms: at 20 ms the discoveries alone still took
+//! 40 % of a core per tunnel).
 
 use clap::Parser;
 use iceoryx2::prelude::*;
@@ -34,7 +35,7 @@ struct Args {
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
     poll_ms: u64,
     /// Discovery period, milliseconds: how soon a new service, local or remote, is bridged.
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     discovery_ms: u64,
     /// An event service whose notifications wake the tunnel (repeatable): the run's processes
     /// notify after each send, so their samples cross at once.
