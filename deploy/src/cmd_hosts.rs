@@ -59,7 +59,7 @@ pub fn run_host(args: &HostArgs) -> Result<String, RunError> {
     layout.host(&args.name)?;
     let overrides: BTreeMap<String, IpAddr> = args.addresses.iter().cloned().collect();
     if let Some(unknown) = overrides.keys().find(|h| layout.host(h).is_err()) {
-        return Err(RunError::Failed(format!("--address {unknown}=...: no host `{unknown}` in the layout (hosts: {})", layout.host_names().join(", "))));
+        return Err(RunError::Layout(crate::hosts::LayoutError::Invalid { field: format!("--address {unknown}=…"), message: format!("no host `{unknown}` in the layout (hosts: {})", layout.host_names().join(", ")) }));
     }
     let addresses = layout.addresses(&overrides)?;
     ipc_types::validate_run_prefix(&args.prefix)?;
@@ -295,6 +295,18 @@ fn stop_hosts(hosts: &mut [HostProcess], grace: Duration) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_host_not_in_the_layout_or_an_address_for_one_is_refused_before_anything_starts() {
+        let layout = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/hosts-paper.toml");
+        let args = |name: &str, addresses: Vec<(String, IpAddr)>| HostArgs { name: name.into(), layout: layout.clone(), prefix: "p1".into(), scenario: None, run_dir: None, mode: Mode::Lockstep, bin_dir: None, addresses };
+        let err = run_host(&args("nosuch", vec![])).expect_err("unknown host").to_string();
+        assert!(err.contains("no host `nosuch` in the layout (hosts: base, team-a, team-b)"), "{err}");
+        let err = run_host(&args("base", vec![("team-z".into(), "10.0.0.9".parse().expect("ip"))])).expect_err("unknown address host").to_string();
+        assert!(err.contains("--address team-z") && err.contains("no host `team-z`"), "{err}");
+        let err = run_host(&HostArgs { prefix: "bad prefix".into(), ..args("base", vec![]) }).expect_err("bad prefix").to_string();
+        assert!(err.contains("bad prefix"), "{err}");
+    }
 
     #[test]
     fn addresses_parse_as_host_equals_ip() {
