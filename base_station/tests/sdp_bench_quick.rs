@@ -4,6 +4,11 @@
 
 use base_station::bench::{run_planner_benchmark, Unit};
 
+// The `cargo bench` target, compiled here so that `cargo test` notices when it stops building.
+#[allow(dead_code)]
+#[path = "../benches/planner.rs"]
+mod planner_bench_target;
+
 #[test]
 #[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --release")]
 fn quick_benchmark_produces_every_figure() {

@@ -19,6 +19,8 @@ fn main() -> ExitCode {
             piece_iterations: None,
             bin_dir: resmon.parent().map(Path::to_path_buf),
             cpu_latency: options.cpu_latency,
+            // The multi-host rows need root for network namespaces: `resmon bench loop --hosts`.
+            hosts: None,
         };
         control_loop::run(&args).map(|report| report.table)
     })

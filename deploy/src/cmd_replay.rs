@@ -150,6 +150,8 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
                     C::FaultReport => decode(path, topic, index, &data, &mut reports)?,
                     C::FaultAck => decode(path, topic, index, &data, &mut acks)?,
                     C::DesiredGraph => decode(path, topic, index, &data, &mut graphs)?,
+                    // Never recorded (`channel_of_topic` covers the recorded channels only).
+                    C::RecorderProgress => continue,
                 }
             }
             Record::Attachment { header, data, .. } if header.name == SCENARIO_ATTACHMENT => {

@@ -297,7 +297,7 @@ impl HostLayout {
             let on: Vec<&HostSpec> = self.hosts.iter().filter(|h| h.processes.contains(&spec.name) || spec.robot.is_some_and(|r| h.robots.contains(&r))).collect();
             match on.as_slice() {
                 [] => return Err(invalid("host", format!("process `{}` runs on no host", spec.name))),
-                [h] => out.get_mut(&h.name).expect("every host has an entry").push(spec.clone()),
+                [h] => out.entry(h.name.clone()).or_default().push(spec.clone()),
                 many => return Err(invalid("host", format!("process `{}` is on more than one host: {}", spec.name, many.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", ")))),
             }
         }

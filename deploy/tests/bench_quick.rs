@@ -4,6 +4,15 @@
 //! profile as this test (`cargo build --workspace --bins`).
 
 use deploy::bench::{control_loop, ipc, IpcBenchArgs, LoopBenchArgs};
+
+// The `cargo bench` targets, compiled here so that `cargo test` notices when they stop building
+// (CI does not build benches: that is a second, optimised build of every dependency).
+#[allow(dead_code)]
+#[path = "../benches/control_loop.rs"]
+mod control_loop_bench_target;
+#[allow(dead_code)]
+#[path = "../benches/ipc.rs"]
+mod ipc_bench_target;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 

@@ -286,6 +286,29 @@ impl FaultAck {
     }
 }
 
+/// The recorder's progress (recorder -> world): it has received every world tick up to and
+/// including `tick`, and everything published before it. [`RecorderProgress::HELLO`] says it is
+/// up and records from the next tick it sees. In lockstep the world runs at most
+/// [`crate::services::RECORDER_LAG_TICKS`] ticks ahead of it, so a recorder that the scheduler
+/// starves never finds its queues overrun (no sample is lost); in realtime the world never waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("resmon::v1::RecorderProgress")]
+pub struct RecorderProgress {
+    /// Newest world tick received, or [`RecorderProgress::HELLO`].
+    pub tick: u64,
+}
+
+impl RecorderProgress {
+    /// The `tick` of a hello, before any tick is received.
+    pub const HELLO: u64 = u64::MAX;
+
+    /// All zero.
+    pub const fn zeroed() -> Self {
+        Self { tick: 0 }
+    }
+}
+
 /// Phase of the base station's reconfiguration cycle (carried as `u32`).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,

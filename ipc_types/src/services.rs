@@ -5,7 +5,7 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName};
 
 use crate::MAX_ROBOTS;
 use crate::messages::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, SharedMeasurement, VelocityCommand,
+    AgentStatus, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand,
     WorldTick, WorldTruth,
 };
 use crate::validate::Validate;
@@ -33,11 +33,16 @@ pub enum Channel {
     FaultAck,
     /// [`DesiredGraph`]: base -> everyone.
     DesiredGraph,
+    /// [`RecorderProgress`]: recorder -> world.
+    RecorderProgress,
 }
+
+/// How many channels there are.
+const CHANNELS: usize = 9;
 
 impl Channel {
     /// All channels.
-    pub const ALL: [Channel; 8] = [
+    pub const ALL: [Channel; CHANNELS] = [
         Channel::WorldTick,
         Channel::WorldTruth,
         Channel::AgentCommand,
@@ -46,6 +51,7 @@ impl Channel {
         Channel::FaultReport,
         Channel::FaultAck,
         Channel::DesiredGraph,
+        Channel::RecorderProgress,
     ];
 
     /// Path below the run, e.g. `world/tick`.
@@ -59,6 +65,7 @@ impl Channel {
             Channel::FaultReport => "base/fault_report",
             Channel::FaultAck => "base/fault_ack",
             Channel::DesiredGraph => "base/desired_graph",
+            Channel::RecorderProgress => "recorder/progress",
         }
     }
 
@@ -113,6 +120,7 @@ message_channel!(
     FaultReport => FaultReport,
     FaultAck => FaultAck,
     DesiredGraph => DesiredGraph,
+    RecorderProgress => RecorderProgress,
 );
 
 /// A run prefix that cannot be used.
@@ -161,8 +169,8 @@ pub fn validate_run_prefix(prefix: &str) -> Result<(), PrefixError> {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     prefix: String,
-    publish_subscribe: [ServiceName; 8],
-    event: [ServiceName; 8],
+    publish_subscribe: [ServiceName; CHANNELS],
+    event: [ServiceName; CHANNELS],
     qos: QosProfile,
 }
 
@@ -179,13 +187,13 @@ impl ServiceNames {
                 len: text.len(),
             })
         };
-        let mut publish_subscribe = Vec::with_capacity(8);
-        let mut event = Vec::with_capacity(8);
+        let mut publish_subscribe = Vec::with_capacity(CHANNELS);
+        let mut event = Vec::with_capacity(CHANNELS);
         for c in Channel::ALL {
             publish_subscribe.push(name("", c)?);
             event.push(name("/event", c)?);
         }
-        let into_array = |v: Vec<ServiceName>| -> [ServiceName; 8] {
+        let into_array = |v: Vec<ServiceName>| -> [ServiceName; CHANNELS] {
             let mut it = v.into_iter();
             core::array::from_fn(|_| it.next().expect("exactly one name per channel"))
         };
@@ -390,6 +398,11 @@ const STATUS_READERS: usize = FEW_PORTS + 4;
 /// (`port/details/receiver.rs`: one ZeroCopyConnection per sender), so a lockstep tick from every
 /// robot fits in any depth ≥ 1; the depth buys tolerance for a slow reader.
 const TICK_BACKLOG: usize = 4;
+/// In lockstep, how many ticks the world may run ahead of the recorder's [`RecorderProgress`].
+/// The recorder then has at most this many ticks, and this many plus one of every agent's
+/// per-tick messages, queued on any connection: within [`TICK_BACKLOG`], so none is overwritten.
+pub const RECORDER_LAG_TICKS: u64 = 2;
+const _: () = assert!(RECORDER_LAG_TICKS >= 2 && RECORDER_LAG_TICKS as usize + 1 < TICK_BACKLOG);
 /// Fault reports/acks are rare and retried; a deeper queue absorbs bursts.
 const FAULT_BACKLOG: usize = 16;
 
@@ -416,6 +429,8 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
         // A (re)starting process gets the graph in force at once.
         Channel::DesiredGraph => (FEW_PORTS, many, 1, TICK_BACKLOG),
+        // The world (and a restarted one, and tools) gets the recorder's hello when it connects.
+        Channel::RecorderProgress => (FEW_PORTS, FEW_PORTS, 1, TICK_BACKLOG),
     };
     PubSubQos {
         max_publishers,

@@ -392,6 +392,13 @@ impl<T: Message> Outbox<T> {
         Ok(reached)
     }
 
+    /// Like [`Self::send`], but wakes no one: for news a reader needs only at its next look,
+    /// which a wake-up would cost it a syscall and a context switch for (the recorder's progress
+    /// while it keeps up).
+    pub fn send_without_waking(&mut self, msg: &T) -> Result<usize, IpcError> {
+        self.publish(msg)
+    }
+
     fn publish(&mut self, msg: &T) -> Result<usize, IpcError> {
         msg.validate(&self.ctx)
             .map_err(|source| IpcError::InvalidOutgoing {

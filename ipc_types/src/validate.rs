@@ -1,7 +1,7 @@
 //! Semantic validation of received messages against the run they belong to, and the epoch guard.
 
 use crate::messages::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, Phase, RobotReadings, SharedMeasurement,
+    AgentStatus, DesiredGraph, FaultAck, FaultReport, Phase, RecorderProgress, RobotReadings, SharedMeasurement,
     VelocityCommand, Verdict, WorldTick, WorldTruth,
 };
 use crate::{MAX_ROBOTS, MAX_ROWS_PER_ROBOT, MAX_SENSORS, MAX_STATE};
@@ -446,6 +446,14 @@ impl Validate for FaultAck {
     fn validate(&self, ctx: &ValidationContext) -> Result<(), InvalidMessage> {
         index_below("robot", self.robot, ctx.robot_count)?;
         index_below("sensor", self.sensor, ctx.sensor_count)
+    }
+}
+
+/// Any tick is well-formed; whether it is plausible (not ahead of the world) only the world
+/// knows, and it checks (`process_sim::recorder_gate`).
+impl Validate for RecorderProgress {
+    fn validate(&self, _ctx: &ValidationContext) -> Result<(), InvalidMessage> {
+        Ok(())
     }
 }
 

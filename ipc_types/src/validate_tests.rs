@@ -533,6 +533,7 @@ fn type_names_carry_the_protocol_version() {
             <FaultAck as ZeroCopySend>::type_name(),
             <DesiredGraph as ZeroCopySend>::type_name(),
             <AgentStatus as ZeroCopySend>::type_name(),
+            <RecorderProgress as ZeroCopySend>::type_name(),
         ]
     };
     for (name, short) in names.iter().zip([
@@ -544,6 +545,7 @@ fn type_names_carry_the_protocol_version() {
         "FaultAck",
         "DesiredGraph",
         "AgentStatus",
+        "RecorderProgress",
     ]) {
         assert_eq!(*name, format!("{expected_prefix}{short}"));
     }
@@ -617,7 +619,7 @@ fn service_names_are_distinct_and_under_the_run() {
     }
     all.sort();
     all.dedup();
-    assert_eq!(all.len(), 16);
+    assert_eq!(all.len(), 2 * Channel::ALL.len());
     assert!(ServiceNames::new("bad prefix").is_err());
 }
 

@@ -2,3 +2,4 @@
 //! with their failure schedule, and the tracking system.
 
 pub mod world;
+pub mod recorder_gate;

@@ -6,7 +6,8 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
+use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
+use process_sim::recorder_gate::RecorderGate;
 use process_sim::world::World;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -42,6 +43,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut truth_out = Outbox::<WorldTruth>::create(&shell.node, &shell.names, &shell.ctx)?;
     let commands = Inbox::<VelocityCommand>::create(&shell.node, &shell.names, &shell.ctx)?;
     let graphs = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let recorder_progress = Inbox::<RecorderProgress>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let mut recorder = RecorderGate::default();
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
     let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "world.jsonl"))?;
     shell.signal_ready()?;
@@ -66,6 +69,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             alive = g.alive;
             decided = Some(g.decided_tick);
         });
+        recorder_progress.drain(&ctx, |p| recorder.receive(p, None));
         hello & everyone == everyone && decided.is_some()
     })?;
     drop(startup_waiter);
@@ -73,8 +77,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     drop(statuses);
     // Woken once a tick, by the base station's graph: it decides a tick only with every alive
     // robot's status, and a robot sends its command before its status, so the commands are
-    // queued by then (a late one is found on the next look, at most 25 ms later).
-    let waiter = Waiter::new(&waitset, &[&graphs])?.rechecking_after(shell.bridge_recheck());
+    // queued by then (a late one is found on the next look, at most 25 ms later). The recorder
+    // wakes the world only when it has fallen behind, which is when the world may wait for it.
+    let waiter = Waiter::new(&waitset, &[&graphs, &recorder_progress])?.rechecking_after(shell.bridge_recheck());
     match end {
         WaitEnd::Ready => info!("all {n} agents and the base station are up"),
         WaitEnd::Terminate => return Ok(()),
@@ -125,13 +130,21 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 alive = g.alive;
                 decided = Some(g.decided_tick);
             });
-            shell.args.mode == Mode::Lockstep && answered & alive == alive && decided.is_some_and(|d| d != u64::MAX && d >= t)
+            recorder_progress.drain(&ctx, |p| recorder.receive(p, Some(t)));
+            shell.args.mode == Mode::Lockstep
+                && answered & alive == alive
+                && decided.is_some_and(|d| d != u64::MAX && d >= t)
+                && recorder.allows(t + 1)
         })?;
         match end {
             WaitEnd::Terminate => break,
             WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
                 deadline_misses += 1;
                 warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
+                if !recorder.allows(t + 1) {
+                    warn!("tick {t}: the recorder has received ticks only up to {:?}; no longer waiting for it", recorder.waiting_for().and_then(|n| n.checked_sub(1)));
+                    recorder.give_up();
+                }
             }
             WaitEnd::Deadline if answered & alive != alive => late_ticks += 1,
             _ => {}
@@ -147,9 +160,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     records.flush()?;
     let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
     let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, late_ticks, ..Default::default() };
-    for st in [commands.stats(), statuses_stats, graphs.stats()] {
+    for st in [commands.stats(), statuses_stats, graphs.stats(), recorder_progress.stats()] {
         stats.absorb(&st);
     }
+    stats.invalid += recorder.implausible();
     stats.write(shell.run_dir())?;
     info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
     Ok(())

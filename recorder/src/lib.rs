@@ -4,11 +4,14 @@
 //! JSON Schema, log and publish time = simulated time (tick × dt) — so the run opens in Foxglove
 //! Studio and `resmon replay` can rebuild its summary and time series elsewhere.
 //!
-//! It is only a subscriber and never holds up the lockstep barrier: the world waits for agents
-//! and the base station, not for it. A receiving thread copies each message into a bounded queue
-//! and a lower-priority thread encodes and writes; when the queue is full, or the iceoryx2 queue
-//! of a publisher overflowed (a gap in the world's tick sequence), messages are dropped and
-//! counted in `RUN_DIR/data/recorder.stats.json`.
+//! It is not part of the lockstep barrier (one tick waits for the agents and the base station),
+//! but it publishes how far it has received ([`ipc_types::RecorderProgress`]) and in lockstep
+//! the world keeps at most [`ipc_types::RECORDER_LAG_TICKS`] ticks ahead of it: a recorder the
+//! scheduler starves holds the loop back rather than have its iceoryx2 queues overrun. A
+//! receiving thread copies each message into a bounded queue and a lower-priority thread encodes
+//! and writes; when the queue is full, or a publisher's iceoryx2 queue overflowed (realtime, or a
+//! recorder behind for a whole deadline: a gap in the world's tick sequence), messages are dropped
+//! and counted in `RUN_DIR/data/recorder.stats.json`.
 //!
 //! Layout: [`json`] (the JSON form of each wire message), [`schema`] (topics and JSON Schemas),
 //! [`recording`] (the MCAP writer, attachment and metadata names), [`gaps`] (lost samples).

@@ -8,7 +8,7 @@ use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
 use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, WaitPace, Waiter, init_logging};
-use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
+use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
 use recorder::schema::topic;
@@ -40,6 +40,9 @@ struct Args {
 const WRITER_NICE: i32 = 10;
 /// How long to wait for the next message before touching the heartbeat again.
 const IDLE_WAIT: Duration = Duration::from_millis(500);
+/// Before the first tick: how often to repeat the hello, so that the world, which may start
+/// after it (or be reached through a tunnel that opens later), gets it before tick 0.
+const HELLO_REPEAT: Duration = Duration::from_millis(50);
 
 type FileWriter = RecordingWriter<BufWriter<File>>;
 
@@ -202,6 +205,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     writer.flush()?;
 
     let inboxes = Inboxes::open(&shell)?;
+    // In lockstep the world runs at most RECORDER_LAG_TICKS ticks ahead of this progress.
+    let mut progress = Outbox::<RecorderProgress>::create(&shell.node, &shell.names, &shell.ctx)?;
+    progress.send(&RecorderProgress { tick: RecorderProgress::HELLO })?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
     // Woken once a tick, by the world, it drains every channel then: each connection queues at
     // most a tick or two of samples, well within its depth, and the processes of the loop do
@@ -216,26 +222,39 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut counts = Counts::default();
     let mut terminated = false;
     let mut pace = WaitPace::default();
+    let mut ticks_seen = 0u64;
     while !counts.world_final {
+        let before_tick_0 = ticks_seen == 0;
+        let mut ticks = 0;
         // One wait per tick, so the pace learns the tick period.
-        let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut pace, || {
-            inboxes.drain(&ctx, &tx, &mut counts) > 0 || counts.world_final
+        let end = waiter.wait_until_paced(Instant::now() + if before_tick_0 { HELLO_REPEAT } else { IDLE_WAIT }, &mut pace, || {
+            ticks = inboxes.drain(&ctx, &tx, &mut counts);
+            ticks > 0 || counts.world_final
         })?;
         shell.heartbeat();
         if end == WaitEnd::Terminate {
             terminated = true;
             break;
         }
+        ticks_seen += ticks as u64;
+        if ticks_seen == 0 {
+            progress.send_without_waking(&RecorderProgress { tick: RecorderProgress::HELLO })?;
+        } else if ticks > 0 {
+            let now = RecorderProgress { tick: counts.current_tick };
+            // Keeping up, it received one tick, and the world, at most one tick further, needs
+            // no wake-up (RECORDER_LAG_TICKS >= 2). Having fallen behind, it may be waited for.
+            if ticks == 1 { progress.send_without_waking(&now)? } else { progress.send(&now)? };
+        }
     }
-    // Whatever is still queued (the last statuses may trail the final tick).
-    inboxes.drain(&ctx, &tx, &mut counts);
-
-    // The other processes write their counters when they exit, right after the final tick.
+    // The other processes write their counters when they exit, right after the final tick and
+    // after their last messages: the final tick's statuses may trail it, so keep receiving until
+    // every stats file is in (or the wait ends), then once more.
     let expected: Vec<String> = ["world".to_string(), "base_station".to_string()].into_iter().chain((1..=s.robot_count()).map(|i| format!("agent-{i}"))).collect();
     let mut others = BTreeMap::new();
     let stats_deadline = Instant::now() + if terminated { Duration::ZERO } else { Duration::from_secs_f64(args.stats_wait_s) };
     let _ = waiter.wait_until(stats_deadline, || {
         shell.heartbeat();
+        inboxes.drain(&ctx, &tx, &mut counts);
         for name in &expected {
             if !others.contains_key(name)
                 && let Some(text) = read_stats(&run_dir, name)
@@ -245,6 +264,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         others.len() == expected.len()
     })?;
+    inboxes.drain(&ctx, &tx, &mut counts);
     if others.len() < expected.len() {
         let missing: Vec<&String> = expected.iter().filter(|n| !others.contains_key(*n)).collect();
         warn!("no stats from {missing:?}: the recording's counters leave them out");

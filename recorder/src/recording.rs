@@ -3,7 +3,7 @@
 //! metadata records, so that `resmon replay` needs nothing but the file.
 
 use crate::json::*;
-use crate::schema::{schema, schema_name, topic};
+use crate::schema::{RECORDED_CHANNELS, schema, schema_name, topic};
 use ipc_types::Channel;
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -121,7 +121,7 @@ pub struct RecordingWriter<W: Write + Seek> {
 }
 
 fn index(channel: Channel) -> usize {
-    Channel::ALL.iter().position(|c| *c == channel).unwrap_or(0)
+    RECORDED_CHANNELS.iter().position(|c| *c == channel).unwrap_or(0)
 }
 
 impl<W: Write + Seek> RecordingWriter<W> {
@@ -134,7 +134,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let options = mcap::WriteOptions::new().profile(PROFILE).compression(Some(mcap::Compression::Zstd)).compression_threads(0);
         let mut mcap = options.create(out)?;
         let mut channel_ids = [0u16; 8];
-        for channel in Channel::ALL {
+        for channel in RECORDED_CHANNELS {
             let text = serde_json::to_vec(&schema(channel)).map_err(|source| RecordingError::Json { topic: topic(channel), source })?;
             let schema_id = mcap.add_schema(schema_name(channel), "jsonschema", &text)?;
             channel_ids[index(channel)] = mcap.add_channel(schema_id, &topic(channel), "json", &BTreeMap::new())?;
@@ -169,7 +169,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
 
     /// Messages written per channel so far.
     pub fn written(&self, channel: Channel) -> u64 {
-        self.written[index(channel)]
+        RECORDED_CHANNELS.iter().position(|c| *c == channel).map_or(0, |i| self.written[i])
     }
 
     /// Writes buffered chunks out, so a reader sees everything up to here.

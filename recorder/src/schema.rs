@@ -5,6 +5,19 @@
 use ipc_types::Channel;
 use serde_json::{Value, json};
 
+/// The channels a recording holds: all but the recorder's own [`Channel::RecorderProgress`],
+/// which only says how far these were received.
+pub const RECORDED_CHANNELS: [Channel; 8] = [
+    Channel::WorldTick,
+    Channel::WorldTruth,
+    Channel::AgentCommand,
+    Channel::AgentMeasurement,
+    Channel::AgentStatus,
+    Channel::FaultReport,
+    Channel::FaultAck,
+    Channel::DesiredGraph,
+];
+
 /// The MCAP topic of a channel: `/` + its service path, e.g. `/world/tick`.
 pub fn topic(channel: Channel) -> String {
     format!("/{}", channel.path())
@@ -12,7 +25,7 @@ pub fn topic(channel: Channel) -> String {
 
 /// The channel whose topic is `topic`.
 pub fn channel_of_topic(topic: &str) -> Option<Channel> {
-    Channel::ALL.into_iter().find(|c| topic.strip_prefix('/') == Some(c.path()))
+    RECORDED_CHANNELS.into_iter().find(|c| topic.strip_prefix('/') == Some(c.path()))
 }
 
 /// The schema name of a channel's messages, e.g. `resmon.WorldTick`.
@@ -26,6 +39,7 @@ pub fn schema_name(channel: Channel) -> &'static str {
         Channel::FaultReport => "resmon.FaultReport",
         Channel::FaultAck => "resmon.FaultAck",
         Channel::DesiredGraph => "resmon.DesiredGraph",
+        Channel::RecorderProgress => "resmon.RecorderProgress",
     }
 }
 
@@ -165,6 +179,10 @@ pub fn schema(channel: Channel) -> Value {
                 ("last_verdict", names(&crate::json::VERDICTS, "outcome of the last fault handled")),
             ],
         ),
+        Channel::RecorderProgress => object(
+            "How far the recorder has received the run",
+            &[("tick", nullable_tick("newest world tick received; null for the hello sent before any"))],
+        ),
     };
     if let Some(o) = s.as_object_mut() {
         o.insert("$schema".into(), json!("https://json-schema.org/draft/2020-12/schema"));
@@ -278,7 +296,7 @@ pub(crate) mod tests {
     #[test]
     fn every_channel_has_a_topic_and_a_schema_its_messages_satisfy() {
         let samples = samples();
-        assert_eq!(samples.len(), Channel::ALL.len());
+        assert_eq!(samples.len(), RECORDED_CHANNELS.len());
         for (channel, value) in samples {
             let s = schema(channel);
             check(&s, &value, schema_name(channel)).unwrap();

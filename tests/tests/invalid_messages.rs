@@ -4,7 +4,7 @@
 mod common;
 
 use iceoryx2::prelude::*;
-use ipc_types::{iceoryx2_config, open_event, open_publish_subscribe, pubsub_qos, event_qos, Channel, DesiredGraph, FaultReport, ServiceNames, VelocityCommand};
+use ipc_types::{iceoryx2_config, open_event, open_publish_subscribe, pubsub_qos, event_qos, Channel, DesiredGraph, FaultReport, RecorderProgress, ServiceNames, VelocityCommand};
 use resmon_tests::ResmonRun;
 use std::time::{Duration, Instant};
 
@@ -56,14 +56,17 @@ fn injected_invalid_messages_are_dropped_and_counted() {
     let commands = Injector::<VelocityCommand>::new(&node, &names, Channel::AgentCommand, 9);
     let reports = Injector::<FaultReport>::new(&node, &names, Channel::FaultReport, 9);
     let graphs = Injector::<DesiredGraph>::new(&node, &names, Channel::DesiredGraph, 9);
+    // Claims a tick the world has not reached: ignored (it would let the world outrun the recorder).
+    let progress = Injector::<RecorderProgress>::new(&node, &names, Channel::RecorderProgress, 9);
+    let future_progress = RecorderProgress { tick: 1_000_000 };
     // Repeated for a while: a new publisher reaches a subscriber once the connection is made.
     let mut sent = 0;
     for _ in 0..10 {
-        sent += [commands.send(bad_command), commands.send(nan_command), reports.send(bad_report), graphs.send(bad_graph)].iter().filter(|ok| **ok).count();
+        sent += [commands.send(bad_command), commands.send(nan_command), reports.send(bad_report), graphs.send(bad_graph), progress.send(future_progress)].iter().filter(|ok| **ok).count();
         std::thread::sleep(Duration::from_millis(100));
     }
-    assert_eq!(sent, 40);
-    drop((commands, reports, graphs, node));
+    assert_eq!(sent, 50);
+    drop((commands, reports, graphs, progress, node));
 
     let (status, stdout, stderr) = run.wait(Duration::from_secs(300));
     assert!(status.success(), "run failed: {stdout}\n{stderr}");
@@ -72,6 +75,10 @@ fn injected_invalid_messages_are_dropped_and_counted() {
     // the graph (each receiver counts what it drops).
     let invalid = summary["invalid_messages"].as_u64().unwrap();
     assert!(invalid >= 2 + 1 + 10, "invalid messages counted: {invalid}");
+    // The world: both commands, the graph and the implausible progress.
+    let world = common::read_json(&out.join("data/world.stats.json"));
+    assert!(world["invalid"].as_u64().unwrap() >= 2 + 1 + 1, "{world}");
+    assert_eq!(summary["deadline_misses"], 0, "the world never waited on the forged progress");
     // Nothing of it reached a decision: the two scheduled faults, as without injection.
     let faults = summary["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 2);

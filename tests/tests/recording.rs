@@ -8,7 +8,7 @@
 mod common;
 
 use deploy::cmd_replay::{self, mcap, read_recording, recorder, ReplayError};
-use resmon_tests::{binary, run_files, signal, wait_for_ticks, ResmonRun};
+use resmon_tests::{binary, pids_with_arg, run_files, signal, wait_for_ticks, ResmonRun};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -157,6 +157,65 @@ fn an_interrupted_run_still_leaves_a_finished_recording() {
     assert_eq!(rec.recorder_facts.get("ended_by").map(String::as_str), Some("signal"));
     assert!(rec.truths.len() >= 60 && rec.world_ticks.iter().all(|t| !t.is_final), "recorded up to the interruption");
     assert!(rec.stats.iter().any(|st| st.process == "recorder"));
+    assert!(run_files(&run.prefix).is_empty());
+}
+
+/// The pid of the run's recorder process.
+fn recorder_pid(run: &ResmonRun) -> u32 {
+    let prefix = format!("--prefix {}", run.prefix);
+    let pids: Vec<i32> = pids_with_arg(&prefix).into_iter().filter(|pid| std::fs::read_to_string(format!("/proc/{pid}/comm")).is_ok_and(|c| c.trim() == "recorder")).collect();
+    assert_eq!(pids.len(), 1, "one recorder in the run: {pids:?}");
+    pids[0] as u32
+}
+
+fn world_ticks_so_far(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("data/world.jsonl")).map_or(0, |t| t.lines().count())
+}
+
+#[test]
+fn a_paused_recorder_holds_the_lockstep_world_back_and_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut run = ResmonRun::start(&out, &["--mode", "lockstep"]);
+    assert!(wait_for_ticks(&out, 100, Duration::from_secs(120)), "the run never started ticking");
+    let recorder = recorder_pid(&run);
+    signal(recorder, libc::SIGSTOP);
+    // The world stops within RECORDER_LAG_TICKS ticks of the recorder, well inside the 2 s
+    // lockstep deadline (after which it would go on without the recorder).
+    std::thread::sleep(Duration::from_millis(300));
+    let held = world_ticks_so_far(&out);
+    std::thread::sleep(Duration::from_millis(700));
+    let still = world_ticks_so_far(&out);
+    signal(recorder, libc::SIGCONT);
+    let (status, stdout, stderr) = run.wait(Duration::from_secs(900));
+    assert!(status.success(), "run failed:\n{stdout}\n{stderr}");
+    assert_eq!(still, held, "the world went on while the recorder was stopped");
+    let s = common::paper();
+    let (n, ticks) = (s.robot_count() as u64, s.file.team.ticks);
+    assert!((held as u64) < ticks, "the pause came before the end of the run");
+    assert_eq!(common::read_json(&out.join("summary.json"))["deadline_misses"], 0);
+    let recorder_stats = common::read_json(&out.join("data/recorder.stats.json"));
+    assert_eq!(recorder_stats["dropped"], 0, "{recorder_stats}");
+    let all = messages(&std::fs::read(out.join("run.mcap")).unwrap());
+    let count = |topic: &str| all.iter().filter(|(t, _, v)| t == topic && !v["tick"].is_null()).count() as u64;
+    assert_eq!((count("/world/truth"), count("/agent/status"), count("/agent/measurement")), (ticks, n * ticks, n * ticks));
+    assert!(run_files(&run.prefix).is_empty());
+}
+
+#[test]
+fn a_killed_recorder_costs_the_lockstep_world_one_deadline_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut run = ResmonRun::start(&out, &["--mode", "lockstep"]);
+    assert!(wait_for_ticks(&out, 100, Duration::from_secs(120)), "the run never started ticking");
+    signal(recorder_pid(&run), libc::SIGKILL);
+    let (_, stdout, stderr) = run.wait(Duration::from_secs(900));
+    let ticks = common::paper().file.team.ticks;
+    assert_eq!(world_ticks_so_far(&out) as u64, ticks, "the world ran to the end:\n{stdout}\n{stderr}");
+    let world = common::read_json(&out.join("data/world.stats.json"));
+    assert_eq!(world["deadline_misses"], 1, "{world}");
+    let log = std::fs::read_to_string(out.join("logs/world.log")).unwrap();
+    assert!(log.contains("no longer waiting for it"), "{log}");
     assert!(run_files(&run.prefix).is_empty());
 }
 
