@@ -632,7 +632,7 @@ fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<
 }
 
 fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
-    let mut out = String::from("Process set (world + N agents + base station):\n");
+    let mut out = String::from("Process set (world + N agents + base station + recorder):\n");
     let target = |r: &LoopRow| match (r.mode, r.robots) {
         ("lockstep", 9) => format!("≥ 1000/s: {}", if r.ticks_per_s >= 1000.0 { "met" } else { "NOT met" }),
         ("lockstep", 64) => format!("≥ 100/s: {}", if r.ticks_per_s >= 100.0 { "met" } else { "NOT met" }),
@@ -730,7 +730,8 @@ fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize)
             "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU goes beyond finish_tick as timed alone (messaging: publish, notify, wake-ups, receive, validation; and computing on caches the other processes evicted), and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)",
             r.ticks_per_s,
             100.0 * (1.0 - whole / r.cpu_us_per_agent_tick).max(0.0),
-            n + 2
+            // world, agents, base station and recorder (the paper launch file's set)
+            n + 3
         ));
     }
     line
