@@ -3,7 +3,7 @@
 //! metadata records, so that `resmon replay` needs nothing but the file.
 
 use crate::json::*;
-use crate::schema::{RECORDED_CHANNELS, schema, schema_name, topic};
+use crate::schema::{recorded_channels, schema, schema_name, topic};
 use ipc_types::Channel;
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -116,12 +116,12 @@ pub fn tick_time_ns(tick: u64, time_step_s: f64) -> u64 {
 pub struct RecordingWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
     time_step_s: f64,
-    channel_ids: [u16; 8],
-    written: [u64; 8],
+    channel_ids: [u16; Channel::ALL.len()],
+    written: [u64; Channel::ALL.len()],
 }
 
 fn index(channel: Channel) -> usize {
-    RECORDED_CHANNELS.iter().position(|c| *c == channel).unwrap_or(0)
+    Channel::ALL.iter().position(|c| *c == channel).unwrap_or(0)
 }
 
 impl<W: Write + Seek> RecordingWriter<W> {
@@ -133,13 +133,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
         // Single-threaded compression: the recorder must leave the cores to the control loop.
         let options = mcap::WriteOptions::new().profile(PROFILE).compression(Some(mcap::Compression::Zstd)).compression_threads(0);
         let mut mcap = options.create(out)?;
-        let mut channel_ids = [0u16; 8];
-        for channel in RECORDED_CHANNELS {
+        let mut channel_ids = [0u16; Channel::ALL.len()];
+        for channel in recorded_channels() {
             let text = serde_json::to_vec(&schema(channel)).map_err(|source| RecordingError::Json { topic: topic(channel), source })?;
             let schema_id = mcap.add_schema(schema_name(channel), "jsonschema", &text)?;
             channel_ids[index(channel)] = mcap.add_channel(schema_id, &topic(channel), "json", &BTreeMap::new())?;
         }
-        Ok(Self { mcap, time_step_s, channel_ids, written: [0; 8] })
+        Ok(Self { mcap, time_step_s, channel_ids, written: [0; Channel::ALL.len()] })
     }
 
     /// Attaches the run's scenario TOML.
@@ -169,7 +169,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
 
     /// Messages written per channel so far.
     pub fn written(&self, channel: Channel) -> u64 {
-        RECORDED_CHANNELS.iter().position(|c| *c == channel).map_or(0, |i| self.written[i])
+        self.written[index(channel)]
     }
 
     /// Writes buffered chunks out, so a reader sees everything up to here.

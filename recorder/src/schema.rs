@@ -5,18 +5,16 @@
 use ipc_types::Channel;
 use serde_json::{Value, json};
 
-/// The channels a recording holds: all but the recorder's own [`Channel::RecorderProgress`],
-/// which only says how far these were received.
-pub const RECORDED_CHANNELS: [Channel; 8] = [
-    Channel::WorldTick,
-    Channel::WorldTruth,
-    Channel::AgentCommand,
-    Channel::AgentMeasurement,
-    Channel::AgentStatus,
-    Channel::FaultReport,
-    Channel::FaultAck,
-    Channel::DesiredGraph,
-];
+/// Whether a recording holds `channel`: every channel but the recorder's own
+/// [`Channel::RecorderProgress`], which only says how far the others were received.
+pub fn is_recorded(channel: Channel) -> bool {
+    channel != Channel::RecorderProgress
+}
+
+/// The channels a recording holds, in [`Channel::ALL`] order.
+pub fn recorded_channels() -> impl Iterator<Item = Channel> {
+    Channel::ALL.into_iter().filter(|c| is_recorded(*c))
+}
 
 /// The MCAP topic of a channel: `/` + its service path, e.g. `/world/tick`.
 pub fn topic(channel: Channel) -> String {
@@ -25,7 +23,7 @@ pub fn topic(channel: Channel) -> String {
 
 /// The channel whose topic is `topic`.
 pub fn channel_of_topic(topic: &str) -> Option<Channel> {
-    RECORDED_CHANNELS.into_iter().find(|c| topic.strip_prefix('/') == Some(c.path()))
+    recorded_channels().find(|c| topic.strip_prefix('/') == Some(c.path()))
 }
 
 /// The schema name of a channel's messages, e.g. `resmon.WorldTick`.
@@ -296,7 +294,7 @@ pub(crate) mod tests {
     #[test]
     fn every_channel_has_a_topic_and_a_schema_its_messages_satisfy() {
         let samples = samples();
-        assert_eq!(samples.len(), RECORDED_CHANNELS.len());
+        assert_eq!(samples.len(), recorded_channels().count());
         for (channel, value) in samples {
             let s = schema(channel);
             check(&s, &value, schema_name(channel)).unwrap();
