@@ -133,16 +133,18 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             recorder_progress.drain(&ctx, |p| recorder.receive(p, Some(t)));
             shell.args.mode == Mode::Lockstep
                 && answered & alive == alive
-                && decided.is_some_and(|d| d != u64::MAX && d >= t)
+                && decided_for(decided, t)
                 && recorder.allows(t + 1)
         })?;
         match end {
             WaitEnd::Terminate => break,
             WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
                 deadline_misses += 1;
-                warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
+                if answered & alive != alive || !decided_for(decided, t) {
+                    warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
+                }
                 if !recorder.allows(t + 1) {
-                    warn!("tick {t}: the recorder has received ticks only up to {:?}; no longer waiting for it", recorder.waiting_for().and_then(|n| n.checked_sub(1)));
+                    warn!("tick {t}: deadline passed; the recorder has received ticks only up to {:?}; no longer waiting for it", recorder.waiting_for().and_then(|n| n.checked_sub(1)));
                     recorder.give_up();
                 }
             }
@@ -167,6 +169,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     stats.write(shell.run_dir())?;
     info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
     Ok(())
+}
+
+/// Whether the base station's newest graph, decided at `decided` (`u64::MAX`: before tick 0),
+/// has decided tick `t`.
+fn decided_for(decided: Option<u64>, t: u64) -> bool {
+    decided.is_some_and(|d| d != u64::MAX && d >= t)
 }
 
 fn missing(mask: u128) -> Vec<usize> {
