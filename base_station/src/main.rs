@@ -7,7 +7,7 @@ use base_station::station::{reports_in_hand, Fault, StationCore};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter, STARTUP_REPEAT};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use team_model::sensors::SensorSet;
@@ -32,8 +32,6 @@ const CHAOS_PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
 
 /// How long to wait for the next tick before checking again.
 const IDLE_WAIT: Duration = Duration::from_secs(1);
-/// How often the start-up graph is sent again until the first tick.
-const STARTUP_GRAPH_REPEAT: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
     init_logging();
@@ -107,7 +105,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             // Until the first tick, the start-up graph again now and then: a bridge to another
             // host passes on only what is sent after it connected, and agents there need it
             // for tick 0.
-            if !ticks_seen && graph_sent.elapsed() >= STARTUP_GRAPH_REPEAT {
+            if !ticks_seen && graph_sent.elapsed() >= STARTUP_REPEAT {
                 let _ = graph_out.send(&station.message(u64::MAX));
                 graph_sent = Instant::now();
             }

@@ -31,7 +31,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 
 pub use messages::{
     AgentStatus, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RecorderProgress, RobotReadings,
-    SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WORLD_TICK_FLAGS, WORLD_TICK_GRAPH_SEEN, WorldTick, WorldTruth,
+    SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WORLD_TICK_FLAGS, WORLD_TICK_GRAPH_SEEN, WorldTick, WorldTruth, graph_covers_tick,
 };
 pub use services::{
     Channel, ConfigError, EventQos, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,

@@ -398,6 +398,17 @@ pub struct DesiredGraph {
     pub last_verdict: u32,
 }
 
+/// Whether a graph decided at tick `decided` ([`DesiredGraph::decided_tick`]; `u64::MAX`: at
+/// start-up; `None`: no graph yet) is the one in force at tick `t` or a newer one: in lockstep the
+/// base station's graph of tick t-1 is in force at tick t.
+pub fn graph_covers_tick(decided: Option<u64>, t: u64) -> bool {
+    match decided {
+        None => false,
+        Some(u64::MAX) => t == 0,
+        Some(d) => d + 1 >= t,
+    }
+}
+
 impl DesiredGraph {
     /// Epoch 0, no robots, no edges, Monitoring, no verdict.
     pub const fn zeroed() -> Self {

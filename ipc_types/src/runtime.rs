@@ -237,6 +237,11 @@ pub struct Waiter<'a> {
 /// the zenoh link tunnel's propagation period (`--poll 1`).
 pub const BRIDGE_RECHECK: Duration = Duration::from_millis(1);
 
+/// How often a process repeats what it announces at start-up (the base station's start-up graph,
+/// the recorder's hello) until the first tick: a bridge to another host passes on only what is
+/// sent after it connected, and a process that starts later must still get it before tick 0.
+pub const STARTUP_REPEAT: Duration = Duration::from_millis(50);
+
 /// The first timeout of a wait (and after each event), after which all sources are swept.
 pub const SWEEP_SLICE_MIN: Duration = Duration::from_millis(1);
 

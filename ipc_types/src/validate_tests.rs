@@ -732,3 +732,17 @@ fn world_tick_flags_beyond_the_known_bits_are_rejected() {
         assert_eq!(t.validate(&ctx).unwrap_err().field(), "flags", "flags {bad}");
     }
 }
+
+#[test]
+fn the_graph_of_the_previous_tick_covers_a_tick() {
+    // Nothing received yet: no tick is covered.
+    assert!(!graph_covers_tick(None, 0));
+    // The start-up graph is in force at tick 0 only.
+    assert!(graph_covers_tick(Some(u64::MAX), 0));
+    assert!(!graph_covers_tick(Some(u64::MAX), 1));
+    // The graph decided at tick t-1 is in force at tick t; a newer one covers it too.
+    assert!(graph_covers_tick(Some(4), 5));
+    assert!(graph_covers_tick(Some(5), 5));
+    assert!(!graph_covers_tick(Some(3), 5));
+    assert!(graph_covers_tick(Some(0), 0) && graph_covers_tick(Some(0), 1) && !graph_covers_tick(Some(0), 2));
+}

@@ -6,7 +6,7 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
+use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use process_sim::recorder_gate::RecorderGate;
 use process_sim::world::World;
 use std::process::ExitCode;
@@ -100,7 +100,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         let readings = world.sense();
         // Lockstep: the base station's graph of tick t-1 (of start-up, for tick 0) is in force
         // at tick t; say whether we had it, so agents across hosts wait for it.
-        let graph_seen = decided.is_some_and(|d| if t == 0 { true } else { d != u64::MAX && d + 1 >= t });
+        let graph_seen = graph_covers_tick(decided, t);
         fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, if graph_seen { WORLD_TICK_GRAPH_SEEN } else { 0 })?;
         truth.tick = t;
         truth.time_s = world.time();
@@ -133,14 +133,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             recorder_progress.drain(&ctx, |p| recorder.receive(p, Some(t)));
             shell.args.mode == Mode::Lockstep
                 && answered & alive == alive
-                && decided_for(decided, t)
+                // the graph in force at t+1, decided at t
+                && graph_covers_tick(decided, t + 1)
                 && recorder.allows(t + 1)
         })?;
         match end {
             WaitEnd::Terminate => break,
             WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
                 deadline_misses += 1;
-                if answered & alive != alive || !decided_for(decided, t) {
+                if answered & alive != alive || !graph_covers_tick(decided, t + 1) {
                     warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
                 }
                 if !recorder.allows(t + 1) {
@@ -169,12 +170,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     stats.write(shell.run_dir())?;
     info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
     Ok(())
-}
-
-/// Whether the base station's newest graph, decided at `decided` (`u64::MAX`: before tick 0),
-/// has decided tick `t`.
-fn decided_for(decided: Option<u64>, t: u64) -> bool {
-    decided.is_some_and(|d| d != u64::MAX && d >= t)
 }
 
 fn missing(mask: u128) -> Vec<usize> {

@@ -7,7 +7,7 @@ use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
-use ipc_types::runtime::{CommonArgs, ProcessShell, WaitEnd, WaitPace, Waiter, init_logging};
+use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, Waiter, init_logging};
 use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
@@ -40,9 +40,6 @@ struct Args {
 const WRITER_NICE: i32 = 10;
 /// How long to wait for the next message before touching the heartbeat again.
 const IDLE_WAIT: Duration = Duration::from_millis(500);
-/// Before the first tick: how often to repeat the hello, so that the world, which may start
-/// after it (or be reached through a tunnel that opens later), gets it before tick 0.
-const HELLO_REPEAT: Duration = Duration::from_millis(50);
 
 type FileWriter = RecordingWriter<BufWriter<File>>;
 
@@ -222,12 +219,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut counts = Counts::default();
     let mut terminated = false;
     let mut pace = WaitPace::default();
-    let mut ticks_seen = 0u64;
+    let mut seen_a_tick = false;
     while !counts.world_final {
-        let before_tick_0 = ticks_seen == 0;
         let mut ticks = 0;
         // One wait per tick, so the pace learns the tick period.
-        let end = waiter.wait_until_paced(Instant::now() + if before_tick_0 { HELLO_REPEAT } else { IDLE_WAIT }, &mut pace, || {
+        let end = waiter.wait_until_paced(Instant::now() + if seen_a_tick { IDLE_WAIT } else { STARTUP_REPEAT }, &mut pace, || {
             ticks = inboxes.drain(&ctx, &tx, &mut counts);
             ticks > 0 || counts.world_final
         })?;
@@ -236,8 +232,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             terminated = true;
             break;
         }
-        ticks_seen += ticks as u64;
-        if ticks_seen == 0 {
+        seen_a_tick |= ticks > 0;
+        if !seen_a_tick {
             progress.send_without_waking(&RecorderProgress { tick: RecorderProgress::HELLO })?;
         } else if ticks > 0 {
             let now = RecorderProgress { tick: counts.current_tick };

@@ -5,7 +5,7 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
-use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN};
+use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
 use std::collections::BTreeMap;
@@ -60,16 +60,6 @@ fn take_graph(core: &mut AgentCore, decided: &mut Option<u64>, g: &DesiredGraph)
     }
     if core.would_adopt(g.epoch) {
         core.adopt_graph(graph_in_force(g));
-    }
-}
-
-/// Whether a graph decided at tick `decided` (`u64::MAX`: at start-up) is the one in force at
-/// tick `t` or a newer one: the base station's graph of tick t-1 is in force at tick t.
-fn graph_covers(decided: Option<u64>, t: u64) -> bool {
-    match decided {
-        None => false,
-        Some(u64::MAX) => t == 0,
-        Some(d) => d + 1 >= t,
     }
 }
 
@@ -156,7 +146,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             collect_shares(&shares_in, &ctx, u128::MAX, me, &core, &mut shared);
             // Lockstep: with the graph in force too (across hosts it may come after the tick).
-            input.pending && !(lockstep && input.graph_seen && !graph_covers(graph_decided, input.tick))
+            input.pending && !(lockstep && input.graph_seen && !graph_covers_tick(graph_decided, input.tick))
         })?;
         shell.heartbeat();
         match end {
@@ -339,23 +329,4 @@ fn collect_shares(inbox: &SenderInboxes<SharedMeasurement>, ctx: &ipc_types::Val
             list.push(Rows { robot, sensors: m.sensors, values: m.values().to_vec() });
         }
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::graph_covers;
-
-    #[test]
-    fn the_graph_of_the_previous_tick_covers_a_tick() {
-        // Nothing received yet: no tick is covered.
-        assert!(!graph_covers(None, 0));
-        // The start-up graph is in force at tick 0 only.
-        assert!(graph_covers(Some(u64::MAX), 0));
-        assert!(!graph_covers(Some(u64::MAX), 1));
-        // The graph decided at tick t-1 is in force at tick t; a newer one covers it too.
-        assert!(graph_covers(Some(4), 5));
-        assert!(graph_covers(Some(5), 5));
-        assert!(!graph_covers(Some(3), 5));
-        assert!(graph_covers(Some(0), 0) && graph_covers(Some(0), 1) && !graph_covers(Some(0), 2));
-    }
 }
