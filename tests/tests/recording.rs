@@ -141,12 +141,18 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     assert!(run_files(&run.prefix).is_empty());
 }
 
+/// A lockstep paper run into `out`, once its world has recorded `ticks` ticks.
+fn lockstep_run_past_tick(out: &Path, ticks: usize) -> ResmonRun {
+    let run = ResmonRun::start(out, &["--mode", "lockstep"]);
+    assert!(wait_for_ticks(out, ticks, Duration::from_secs(120)), "the run never started ticking");
+    run
+}
+
 #[test]
 fn an_interrupted_run_still_leaves_a_finished_recording() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = ResmonRun::start(&out, &["--mode", "lockstep"]);
-    assert!(wait_for_ticks(&out, 60, Duration::from_secs(120)), "the run never started ticking");
+    let mut run = lockstep_run_past_tick(&out, 60);
     signal(run.pid(), libc::SIGINT);
     let (status, stdout, _) = run.wait(Duration::from_secs(60));
     assert!(!status.success(), "{stdout}");
@@ -176,8 +182,7 @@ fn world_ticks_so_far(out: &Path) -> usize {
 fn a_paused_recorder_holds_the_lockstep_world_back_and_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = ResmonRun::start(&out, &["--mode", "lockstep"]);
-    assert!(wait_for_ticks(&out, 100, Duration::from_secs(120)), "the run never started ticking");
+    let mut run = lockstep_run_past_tick(&out, 100);
     let recorder = recorder_pid(&run);
     signal(recorder, libc::SIGSTOP);
     // The world stops within RECORDER_LAG_TICKS ticks of the recorder, well inside the 2 s
@@ -206,8 +211,7 @@ fn a_paused_recorder_holds_the_lockstep_world_back_and_loses_nothing() {
 fn a_killed_recorder_costs_the_lockstep_world_one_deadline_and_the_run_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = ResmonRun::start(&out, &["--mode", "lockstep"]);
-    assert!(wait_for_ticks(&out, 100, Duration::from_secs(120)), "the run never started ticking");
+    let mut run = lockstep_run_past_tick(&out, 100);
     signal(recorder_pid(&run), libc::SIGKILL);
     let (_, stdout, stderr) = run.wait(Duration::from_secs(900));
     let ticks = common::paper().file.team.ticks;
