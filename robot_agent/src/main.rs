@@ -152,8 +152,13 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         match end {
             WaitEnd::Terminate => break,
             WaitEnd::Deadline if !input.pending => {
-                // Re-announce: a world that started after our hello still hears us.
-                status_out.send(&status)?;
+                // Until the first tick, re-announce: a world that started after our hello still
+                // hears us. Later a quiet spell means the world is held (e.g. by a paused
+                // recorder); repeating the last status would only duplicate it on the wire and
+                // in the recording.
+                if status.tick == HELLO_TICK {
+                    status_out.send(&status)?;
+                }
                 continue;
             }
             WaitEnd::Deadline => {

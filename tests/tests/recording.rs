@@ -141,9 +141,10 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     assert!(run_files(&run.prefix).is_empty());
 }
 
-/// A lockstep paper run into `out`, once its world has recorded `ticks` ticks.
-fn lockstep_run_past_tick(out: &Path, ticks: usize) -> ResmonRun {
-    let run = ResmonRun::start(out, &["--mode", "lockstep"]);
+/// A lockstep paper run into `out` (with `extra` arguments), once its world has recorded
+/// `ticks` ticks.
+fn lockstep_run_past_tick(out: &Path, ticks: usize, extra: &[&str]) -> ResmonRun {
+    let run = ResmonRun::start(out, &[&["--mode", "lockstep"], extra].concat());
     assert!(wait_for_ticks(out, ticks, Duration::from_secs(120)), "the run never started ticking");
     run
 }
@@ -152,7 +153,7 @@ fn lockstep_run_past_tick(out: &Path, ticks: usize) -> ResmonRun {
 fn an_interrupted_run_still_leaves_a_finished_recording() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = lockstep_run_past_tick(&out, 60);
+    let mut run = lockstep_run_past_tick(&out, 60, &[]);
     signal(run.pid(), libc::SIGINT);
     let (status, stdout, _) = run.wait(Duration::from_secs(60));
     assert!(!status.success(), "{stdout}");
@@ -164,6 +165,18 @@ fn an_interrupted_run_still_leaves_a_finished_recording() {
     assert!(rec.truths.len() >= 60 && rec.world_ticks.iter().all(|t| !t.is_final), "recorded up to the interruption");
     assert!(rec.stats.iter().any(|st| st.process == "recorder"));
     assert!(run_files(&run.prefix).is_empty());
+}
+
+/// The embedded launch file, written into `dir` with the world's lockstep deadline set.
+fn launch_with_world_deadline(dir: &Path, deadline_ms: u64) -> std::path::PathBuf {
+    let mut launch: toml::Table = deploy::cmd_run::DEFAULT_LAUNCH_TOML.parse().unwrap();
+    let processes = launch["process"].as_array_mut().unwrap();
+    let world = processes.iter_mut().find(|p| p["name"].as_str() == Some("world")).unwrap();
+    let args = world["args"].as_array_mut().unwrap();
+    args.extend(["--deadline-ms".into(), deadline_ms.to_string().into()]);
+    let path = dir.join("launch.toml");
+    std::fs::write(&path, toml::to_string(&launch).unwrap()).unwrap();
+    path
 }
 
 /// The pid of the run's recorder process.
@@ -182,14 +195,17 @@ fn world_ticks_so_far(out: &Path) -> usize {
 fn a_paused_recorder_holds_the_lockstep_world_back_and_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = lockstep_run_past_tick(&out, 100);
+    // The world's lockstep deadline (after which it would go on without the recorder) at 5 s,
+    // so the pause can outlast the agents' 1 s idle wait: a held world must not make them
+    // repeat statuses.
+    let launch = launch_with_world_deadline(dir.path(), 5000);
+    let mut run = lockstep_run_past_tick(&out, 100, &["--launch", launch.to_str().unwrap()]);
     let recorder = recorder_pid(&run);
     signal(recorder, libc::SIGSTOP);
-    // The world stops within RECORDER_LAG_TICKS ticks of the recorder, well inside the 2 s
-    // lockstep deadline (after which it would go on without the recorder).
+    // The world stops within RECORDER_LAG_TICKS ticks of the recorder.
     std::thread::sleep(Duration::from_millis(300));
     let held = world_ticks_so_far(&out);
-    std::thread::sleep(Duration::from_millis(700));
+    std::thread::sleep(Duration::from_millis(2000));
     let still = world_ticks_so_far(&out);
     signal(recorder, libc::SIGCONT);
     let (status, stdout, stderr) = run.wait(Duration::from_secs(900));
@@ -211,7 +227,7 @@ fn a_paused_recorder_holds_the_lockstep_world_back_and_loses_nothing() {
 fn a_killed_recorder_costs_the_lockstep_world_one_deadline_and_the_run_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut run = lockstep_run_past_tick(&out, 100);
+    let mut run = lockstep_run_past_tick(&out, 100, &[]);
     signal(recorder_pid(&run), libc::SIGKILL);
     let (_, stdout, stderr) = run.wait(Duration::from_secs(900));
     let ticks = common::paper().file.team.ticks;
