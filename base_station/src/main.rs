@@ -3,7 +3,7 @@
 
 use base_station::journal::{Journal, JournalEntry};
 use base_station::planner::Policy;
-use base_station::station::{reports_in_hand, Fault, StationCore};
+use base_station::station::{reports_in_hand, Fault, StationCore, StatusBoard};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
@@ -94,6 +94,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let everyone: u128 = team_model::graph::all_robots(n);
     let mut deadline_misses = 0u64;
     let mut last_seen = vec![Instant::now(); n];
+    let mut statuses = StatusBoard::new(n);
     let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());
     let mut ticks_seen = false;
     let mut graph_sent = Instant::now();
@@ -129,22 +130,18 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             break;
         }
         let t = w.tick;
-        // Lockstep: every alive agent's status of this tick; their reports were sent before it.
-        // Bit masks: robots whose status of tick t arrived, robots heard from at all.
-        let (mut answered, mut heard) = (0u128, 0u128);
-        // Per robot: the sensors its status of tick t no longer believes healthy, and the sensors
-        // of the reports received.
-        let (mut believed_failed, mut reported) = (vec![0 as SensorSet; n], vec![0 as SensorSet; n]);
+        // Lockstep: every alive agent's status of this tick (or a later one); their reports were
+        // sent before it. Robots heard from at all during this tick (bit mask), and per robot the
+        // sensors of the reports received.
+        let mut heard = 0u128;
+        let mut reported = vec![0 as SensorSet; n];
         for f in &pending_decisions {
             reported[f.robot] |= 1 << f.sensor;
         }
         let mut reports = Vec::new();
-        let on_status = |m: &AgentStatus, answered: &mut u128, heard: &mut u128, believed_failed: &mut [SensorSet]| {
+        let on_status = |m: &AgentStatus, heard: &mut u128, board: &mut StatusBoard| {
             *heard |= 1u128 << m.robot;
-            if m.tick == t {
-                *answered |= 1u128 << m.robot;
-                believed_failed[m.robot as usize] = !m.healthy_sensors;
-            }
+            board.record(m.robot as usize, m.tick, m.healthy_sensors);
         };
         let alive = station.alive();
         if shell.args.mode == Mode::Lockstep {
@@ -152,23 +149,23 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // A restarted agent's hello wakes us: it gets the graph in force from the
                 // history, which it waits for before answering this tick.
                 let _ = graph_out.update_connections();
-                statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard, &mut believed_failed));
+                statuses_in.drain(&ctx, |m| on_status(m, &mut heard, &mut statuses));
                 reports_in.drain(&ctx, |r| {
                     reported[r.robot as usize] |= 1 << r.sensor;
                     reports.push(*r);
                 });
-                answered & everyone & alive == everyone & alive && reports_in_hand(station.resources(), &believed_failed, &reported)
+                statuses.answered(t) & everyone & alive == everyone & alive && reports_in_hand(station.resources(), &statuses.believed_failed(t), &reported)
             })?;
             match end {
                 WaitEnd::Terminate => break,
                 WaitEnd::Deadline => {
                     deadline_misses += 1;
-                    warn!("tick {t}: no status from {:?}", team_model::graph::bits(w.alive & !answered).map(|i| i + 1).collect::<Vec<_>>());
+                    warn!("tick {t}: no status from {:?}", team_model::graph::bits(w.alive & !statuses.answered(t)).map(|i| i + 1).collect::<Vec<_>>());
                 }
                 WaitEnd::Ready => {}
             }
         } else {
-            statuses_in.drain(&ctx, |m| on_status(m, &mut answered, &mut heard, &mut believed_failed));
+            statuses_in.drain(&ctx, |m| on_status(m, &mut heard, &mut statuses));
         }
         let poses = &w.poses[..n];
 

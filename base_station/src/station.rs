@@ -281,6 +281,48 @@ impl StationCore {
     }
 }
 
+/// The newest status of each robot, kept across ticks. A base station that fell a tick behind
+/// the world (a restarted one waits out the lockstep deadline for statuses sent before it was
+/// up, while the world, after the same deadline, goes on) receives the statuses of tick t+1
+/// while it handles tick t. Forgetting them at the end of tick t kept it behind for the rest of
+/// the run, every tick a deadline; a status of a later tick answers tick t as well.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StatusBoard {
+    /// Per robot: (tick, sensors no longer believed healthy) of its newest status of a tick.
+    newest: Vec<Option<(u64, SensorSet)>>,
+}
+
+impl StatusBoard {
+    pub fn new(robot_count: usize) -> Self {
+        Self { newest: vec![None; robot_count] }
+    }
+
+    /// Takes a status: `tick` ([`AgentStatus::HELLO`](ipc_types::AgentStatus::HELLO) is not a
+    /// tick and is ignored), `healthy` the sensors the robot believes healthy. Robots beyond the
+    /// team are ignored (the inbox has validated the index).
+    pub fn record(&mut self, robot: usize, tick: u64, healthy: SensorSet) {
+        if tick == ipc_types::AgentStatus::HELLO {
+            return;
+        }
+        if let Some(slot) = self.newest.get_mut(robot) {
+            if slot.is_none_or(|(newest, _)| tick >= newest) {
+                *slot = Some((tick, !healthy));
+            }
+        }
+    }
+
+    /// Robots (bit mask) whose newest status is of tick `t` or later.
+    pub fn answered(&self, t: u64) -> u128 {
+        self.newest.iter().enumerate().filter(|(_, s)| s.is_some_and(|(tick, _)| tick >= t)).fold(0, |m, (i, _)| m | 1u128 << i)
+    }
+
+    /// Per robot, the sensors its answer to tick `t` no longer believes healthy (none for a robot
+    /// that has not answered).
+    pub fn believed_failed(&self, t: u64) -> Vec<SensorSet> {
+        self.newest.iter().map(|s| s.filter(|&(tick, _)| tick >= t).map_or(0, |(_, failed)| failed)).collect()
+    }
+}
+
 /// Whether the station holds a report for every sensor that the robots' statuses of a tick no
 /// longer believe healthy (`believed_failed`, per robot) while the station still counts it
 /// (`resources`, its Γ): a decision of the tick waits for those reports. An agent sends its
@@ -313,6 +355,33 @@ mod tests {
         // Every robot is checked.
         assert!(!reports_in_hand(&resources, &[0b100, 0b001], &[0b100, 0]));
         assert!(reports_in_hand(&resources, &[!0b111, !0b011], &[0, 0]), "a status's unused bits are no faults");
+    }
+
+    #[test]
+    fn a_status_of_a_later_tick_answers_the_tick_in_hand_and_hellos_answer_none() {
+        let mut board = StatusBoard::new(3);
+        assert_eq!(board.answered(0), 0);
+        board.record(0, ipc_types::AgentStatus::HELLO, 0b111);
+        assert_eq!(board.answered(0), 0, "a hello is no answer");
+        // Robot 0 answers tick 5; robot 1 is already at tick 6 (a station a tick behind).
+        board.record(0, 5, 0b111);
+        board.record(1, 6, 0b101);
+        assert_eq!(board.answered(5), 0b011);
+        assert_eq!(board.answered(6), 0b010, "robot 0's tick-5 status does not answer tick 6");
+        assert_eq!(board.believed_failed(5), vec![!0b111, !0b101, 0]);
+        assert_eq!(board.believed_failed(6), vec![0, !0b101, 0]);
+        // An older status (a late one) does not replace a newer one; a hello neither.
+        board.record(1, 4, 0b111);
+        board.record(1, ipc_types::AgentStatus::HELLO, 0b111);
+        assert_eq!(board.believed_failed(6)[1], !0b101);
+        // Kept across ticks: the tick-6 statuses received during tick 5 answer tick 6.
+        board.record(0, 6, 0b011);
+        board.record(2, 6, 0b111);
+        assert_eq!(board.answered(6), 0b111);
+        assert_eq!(board.answered(7), 0);
+        // A robot index beyond the team is ignored.
+        board.record(3, 6, 0);
+        assert_eq!(board.answered(6), 0b111);
     }
 
     fn paper() -> Scenario {

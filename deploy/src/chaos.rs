@@ -38,6 +38,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use team_model::Scenario;
 
+/// Lockstep deadlines a base-station kill may cost the run: the world's wait for the graph while
+/// a slow restart is under way, and one more for the restarted station. (A station that stayed a
+/// tick behind the world, as one did that dropped statuses of the next tick, missed one every
+/// tick to the end.)
+const BASE_RESTART_DEADLINE_MISSES: u64 = 2;
+
 /// A restarted agent must publish a status of the current epoch within this (the bound).
 pub const BACK_IN_LOOP_LIMIT: Duration = Duration::from_secs(1);
 /// How often the chaos monitor polls processes and subscriptions.
@@ -714,6 +720,12 @@ fn check_outcome(s: &Scenario, reference: &Reference, o: &RunOutcome) -> Vec<Str
     };
     if o.restarts != expected_restarts {
         failures.push(format!("{} restart(s) seen, expected {expected_restarts}", o.restarts));
+    }
+    if matches!(o.plan.kind, KillKind::BasePlanning | KillKind::BaseReports) && summary.deadline_misses > BASE_RESTART_DEADLINE_MISSES {
+        failures.push(format!(
+            "{} lockstep deadlines missed after the base station's restart (at most {BASE_RESTART_DEADLINE_MISSES}): it did not catch up with the world",
+            summary.deadline_misses
+        ));
     }
     if o.plan.kind == KillKind::BasePlanning {
         let log = std::fs::read_to_string(o.dir.join("logs/base_station.log")).unwrap_or_default();

@@ -469,7 +469,7 @@ impl Default for DesiredGraph {
 pub struct AgentStatus {
     /// Reporting robot (0-based).
     pub robot: u32,
-    /// Last tick handled.
+    /// Last tick handled, or [`AgentStatus::HELLO`] before the first.
     pub tick: u64,
     /// Desired-graph epoch in force.
     pub epoch: u64,
@@ -492,6 +492,9 @@ pub struct AgentStatus {
 }
 
 impl AgentStatus {
+    /// The `tick` of a hello: the agent is up, before it handled a tick.
+    pub const HELLO: u64 = u64::MAX;
+
     /// All zero.
     pub const fn zeroed() -> Self {
         Self {

@@ -423,8 +423,9 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         Channel::AgentMeasurement => (FEW_PORTS, many, 1, TICK_BACKLOG),
         // Read by the world, the base station and tools (recorder, live view, chaos monitor),
         // never by agents: sized for those, since every agent's publisher reserves memory for
-        // each possible subscriber.
-        Channel::AgentStatus => (many, STATUS_READERS, 0, TICK_BACKLOG),
+        // each possible subscriber. A restarted base station gets every robot's latest status
+        // at once: it needs the statuses of the tick in progress, sent before it was up.
+        Channel::AgentStatus => (many, STATUS_READERS, 1, TICK_BACKLOG),
         Channel::FaultReport => (many, many, 0, FAULT_BACKLOG),
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
         // A (re)starting process gets the graph in force at once.

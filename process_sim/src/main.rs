@@ -24,9 +24,6 @@ struct Args {
     startup_timeout_s: u64,
 }
 
-/// A hello `AgentStatus` carries this tick: the agent is up, before tick 0.
-const HELLO_TICK: u64 = u64::MAX;
-
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
@@ -61,7 +58,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let startup_waiter = Waiter::new(&waitset, &[&commands, &statuses, &graphs])?.rechecking_after(shell.bridge_recheck());
     let end = startup_waiter.wait_until(startup, || {
         statuses.drain(&ctx, |m| {
-            if m.tick == HELLO_TICK {
+            if m.tick == AgentStatus::HELLO {
                 hello |= 1u128 << m.robot;
             }
         });

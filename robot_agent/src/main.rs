@@ -26,8 +26,6 @@ struct Args {
     common: CommonArgs,
 }
 
-/// A hello `AgentStatus` carries this tick: the agent is up, before tick 0.
-const HELLO_TICK: u64 = u64::MAX;
 /// Realtime mode: how long to wait for neighbours' measurements of a tick.
 const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
 /// How long to wait for the next tick before checking again (the world may still be starting).
@@ -102,7 +100,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 
     let mut status = Box::new(AgentStatus::zeroed());
     status.robot = me as u32;
-    status.tick = HELLO_TICK;
+    status.tick = AgentStatus::HELLO;
     status.healthy_sensors = core.believed_healthy();
     status_out.send(&status)?;
     shell.signal_ready()?;
@@ -122,8 +120,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     loop {
         input.pending = false;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
-            // A restarted neighbour gets our last measurement from the history.
+            // A restarted neighbour gets our last measurement, and a restarted base station our
+            // last status, from the history.
             let _ = share_out.update_connections();
+            let _ = status_out.update_connections();
             graphs_in.drain(&ctx, |g| take_graph(&mut core, &mut graph_decided, g));
             acks_in.drain(&ctx, |a| {
                 if a.robot as usize == me {
@@ -156,7 +156,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // hears us. Later a quiet spell means the world is held (e.g. by a paused
                 // recorder); repeating the last status would only duplicate it on the wire and
                 // in the recording.
-                if status.tick == HELLO_TICK {
+                if status.tick == AgentStatus::HELLO {
                     status_out.send(&status)?;
                 }
                 continue;
