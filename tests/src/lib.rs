@@ -71,12 +71,15 @@ pub fn signal(pid: u32, signal: i32) {
 pub fn wait_for_ticks(out: &Path, ticks: usize, timeout: Duration) -> bool {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
-        if let Ok(text) = std::fs::read_to_string(out.join("data/world.jsonl")) {
-            if text.lines().count() >= ticks {
-                return true;
-            }
+        if world_ticks_so_far(out) >= ticks {
+            return true;
         }
         std::thread::sleep(Duration::from_millis(50));
     }
     false
+}
+
+/// Ticks the world of the run writing to `out` has recorded so far (0 before its first).
+pub fn world_ticks_so_far(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("data/world.jsonl")).map_or(0, |t| t.lines().count())
 }

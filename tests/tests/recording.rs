@@ -8,7 +8,7 @@
 mod common;
 
 use deploy::cmd_replay::{self, mcap, read_recording, recorder, ReplayError};
-use resmon_tests::{binary, pids_with_arg, run_files, signal, wait_for_ticks, ResmonRun};
+use resmon_tests::{binary, pids_with_arg, run_files, signal, wait_for_ticks, world_ticks_so_far, ResmonRun};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -185,10 +185,6 @@ fn recorder_pid(run: &ResmonRun) -> u32 {
     let pids: Vec<i32> = pids_with_arg(&prefix).into_iter().filter(|pid| std::fs::read_to_string(format!("/proc/{pid}/comm")).is_ok_and(|c| c.trim() == "recorder")).collect();
     assert_eq!(pids.len(), 1, "one recorder in the run: {pids:?}");
     pids[0] as u32
-}
-
-fn world_ticks_so_far(out: &Path) -> usize {
-    std::fs::read_to_string(out.join("data/world.jsonl")).map_or(0, |t| t.lines().count())
 }
 
 #[test]
