@@ -325,7 +325,8 @@ pub fn bridged_backlog(robot_count: u32) -> usize {
 }
 
 /// Publish/subscribe QoS of every service of a bridged run ([`QosProfile::Bridged`]): the
-/// maximum over the channels of [`pubsub_qos`], and a [`bridged_backlog`].
+/// maximum over the channels of [`pubsub_qos`], and a [`bridged_backlog`]; but a history of 1
+/// (not [`FAULT_REPORT_HISTORY`]), since every channel has the same.
 pub fn bridged_pubsub_qos(robot_count: u32) -> PubSubQos {
     let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
     PubSubQos {
@@ -405,6 +406,13 @@ pub const RECORDER_LAG_TICKS: u64 = 2;
 const _: () = assert!(RECORDER_LAG_TICKS >= 2 && RECORDER_LAG_TICKS as usize + 1 < TICK_BACKLOG);
 /// Fault reports/acks are rare and retried; a deeper queue absorbs bursts.
 const FAULT_BACKLOG: usize = 16;
+/// Reports a restarted base station gets from each agent's publisher when it connects: those
+/// its predecessor received but did not live to journal would otherwise wait for the agent's
+/// retry, `REPORT_RETRY_TICKS` lockstep ticks that each run into the deadline, since the
+/// station decides a tick only with a report for every sensor the statuses believe failed.
+/// Reports already journaled come again as duplicates, which the station acknowledges once more.
+pub const FAULT_REPORT_HISTORY: usize = 4;
+const _: () = assert!(FAULT_REPORT_HISTORY <= FAULT_BACKLOG);
 
 /// QoS of `channel` for a team of `robot_count` robots (clamped to 1..=MAX_ROBOTS).
 /// Every process of a run must use the same `robot_count`: on open, the values are minimum
@@ -426,7 +434,7 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         // each possible subscriber. A restarted base station gets every robot's latest status
         // at once: it needs the statuses of the tick in progress, sent before it was up.
         Channel::AgentStatus => (many, STATUS_READERS, 1, TICK_BACKLOG),
-        Channel::FaultReport => (many, many, 0, FAULT_BACKLOG),
+        Channel::FaultReport => (many, many, FAULT_REPORT_HISTORY, FAULT_BACKLOG),
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
         // A (re)starting process gets the graph in force at once.
         Channel::DesiredGraph => (FEW_PORTS, many, 1, TICK_BACKLOG),

@@ -438,8 +438,10 @@ impl<T: Message> Outbox<T> {
     }
 
     /// Connects subscribers that appeared since the last send, which delivers the history
-    /// (DesiredGraph) to late joiners, and notifies them if any appeared. Call it periodically on
-    /// services with history; returns whether new subscribers were seen.
+    /// (DesiredGraph) to late joiners, and notifies them if the number of subscribers grew. Call
+    /// it periodically on services with history; returns whether that number grew. (A subscriber
+    /// that replaced a dead one, e.g. a restarted base station's, gets the history but no
+    /// notification: it finds the samples on its next look, at most a wait slice later.)
     pub fn update_connections(&mut self) -> Result<bool, IpcError> {
         self.publisher
             .update_connections()

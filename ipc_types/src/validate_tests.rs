@@ -671,7 +671,11 @@ fn the_bridge_config_defaults_are_the_bridged_profile_of_every_channel() {
             // The bridged profile covers every role of the local one.
             let local = pubsub_qos(c, n);
             assert!(q.max_publishers >= local.max_publishers && q.max_subscribers >= local.max_subscribers && q.max_nodes >= local.max_nodes, "{c:?} n={n}");
-            assert!(q.history_size >= local.history_size && q.subscriber_max_buffer_size >= local.subscriber_max_buffer_size, "{c:?} n={n}");
+            // Except the history of fault reports: one bridged history depth serves every
+            // channel, and deeper would hold old ticks too. Across hosts a restarted station gets
+            // each agent's last report from the history, and older ones by the agent's retry.
+            assert!(q.history_size >= local.history_size || (c == Channel::FaultReport && q.history_size >= 1), "{c:?} n={n}");
+            assert!(q.subscriber_max_buffer_size >= local.subscriber_max_buffer_size, "{c:?} n={n}");
             let local_event = event_qos(c, n);
             assert!(names.event_qos(c, n).max_notifiers >= local_event.max_notifiers && names.event_qos(c, n).max_listeners >= local_event.max_listeners, "{c:?}");
         }

@@ -314,6 +314,32 @@ fn late_subscriber_gets_the_last_desired_graph() {
     );
 }
 
+#[test]
+fn a_restarted_base_station_gets_the_reports_its_predecessor_did_not_journal() {
+    let run = new_run();
+    let agent = create_node(&run.config, "agent").expect("agent node");
+    let mut outbox = Outbox::<FaultReport>::create(&agent, &run.names, &ctx()).expect("outbox");
+    assert!(FAULT_REPORT_HISTORY > 0);
+    let report = |sensor: u32, report_id: u64| FaultReport { robot: 1, sensor, detected_tick: 150, report_id };
+    {
+        let base = create_node(&run.config, "base").expect("base node");
+        let inbox = Inbox::<FaultReport>::create(&base, &run.names, &ctx()).expect("inbox");
+        outbox.update_connections().expect("update");
+        for id in 1..=FAULT_REPORT_HISTORY as u64 + 1 {
+            outbox.send(&report(id as u32 % 4, id)).expect("send");
+        }
+        assert_eq!(drain_all(&inbox).len(), FAULT_REPORT_HISTORY + 1, "the first station received them all, then died");
+    }
+    let restarted = create_node(&run.config, "base2").expect("restarted base node");
+    let inbox = Inbox::<FaultReport>::create(&restarted, &run.names, &ctx()).expect("inbox");
+    assert!(drain_all(&inbox).is_empty(), "nothing before the agent's publisher sees the new station");
+    // The count of subscribers is back where it was, so this does not report (or notify) a new
+    // one; the connection, and with it the history, is made all the same.
+    outbox.update_connections().expect("update");
+    let ids: Vec<u64> = drain_all(&inbox).iter().map(|r| r.report_id).collect();
+    assert_eq!(ids, (2..=FAULT_REPORT_HISTORY as u64 + 1).collect::<Vec<_>>(), "the newest FAULT_REPORT_HISTORY reports, in order");
+}
+
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("resmon::v2::FaultAck")]

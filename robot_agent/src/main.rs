@@ -121,9 +121,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         input.pending = false;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // A restarted neighbour gets our last measurement, and a restarted base station our
-            // last status, from the history.
+            // last status and reports, from the history.
             let _ = share_out.update_connections();
             let _ = status_out.update_connections();
+            let _ = report_out.update_connections();
             graphs_in.drain(&ctx, |g| take_graph(&mut core, &mut graph_decided, g));
             acks_in.drain(&ctx, |a| {
                 if a.robot as usize == me {
