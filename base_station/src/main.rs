@@ -7,7 +7,7 @@ use base_station::station::{reports_in_hand, Fault, StationCore, StatusBoard};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter, STARTUP_REPEAT};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, STARTUP_REPEAT};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use team_model::sensors::SensorSet;
@@ -63,7 +63,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Reports need no wake-up: an agent sends them before its status, and a status that no
     // longer counts a sensor the station still has makes the station wait for the report (which
     // may arrive after the status when it crosses hosts).
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &statuses_in])?.rechecking_after(shell.bridge_recheck());
+    let waiter = shell.waiter(&waitset, &[&ticks_in, &statuses_in])?;
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let mut records = JsonlWriter::append(&records_path)?;
     let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {

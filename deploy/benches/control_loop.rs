@@ -21,6 +21,7 @@ fn main() -> ExitCode {
             cpu_latency: options.cpu_latency,
             // The multi-host rows need root for network namespaces: `resmon bench loop --hosts`.
             hosts: None,
+            spin_us: None,
         };
         control_loop::run(&args).map(|report| report.table)
     })

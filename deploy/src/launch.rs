@@ -283,6 +283,32 @@ struct RawLaunchFile {
     processes: Vec<ProcessTemplate>,
 }
 
+/// The launch-file (or host-layout) text `text` with `extra` appended to the `args` of every
+/// `[[process]]` whose `name` template `select` accepts; the rest of the file is kept as is
+/// (comments aside). For runs that change one setting of the embedded launch files, such as a
+/// process's `--deadline-ms` or every process's `--spin-us`.
+pub fn with_appended_args(text: &str, select: impl Fn(&str) -> bool, extra: &[String]) -> Result<String> {
+    let parse_error = |message: String| LaunchError::Parse { origin: "<string>".into(), message };
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+    let processes = table.get_mut("process").and_then(toml::Value::as_array_mut).ok_or_else(|| invalid("process", "the launch file defines no [[process]]"))?;
+    for (index, process) in processes.iter_mut().enumerate() {
+        let field = |name: &str| format!("process[{index}].{name}");
+        let name = process.get("name").and_then(toml::Value::as_str).ok_or_else(|| invalid(&field("name"), "missing or not a string"))?;
+        if !select(name) {
+            continue;
+        }
+        let args = process
+            .as_table_mut()
+            .ok_or_else(|| invalid(format!("process[{index}]"), "not a table"))?
+            .entry("args")
+            .or_insert_with(|| toml::Value::Array(Vec::new()))
+            .as_array_mut()
+            .ok_or_else(|| invalid(&field("args"), "not an array"))?;
+        args.extend(extra.iter().cloned().map(toml::Value::String));
+    }
+    toml::to_string(&table).map_err(|e| parse_error(e.to_string()))
+}
+
 impl LaunchFile {
     /// Parses and validates launch-file text.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -706,6 +732,24 @@ mod tests {
             vars.iter().find(|(n, _)| *n == k).map(|(_, v)| *v)
         })
         .map_err(|p| format!("missing {p}"))
+    }
+
+    #[test]
+    fn appended_args_reach_only_the_selected_processes() {
+        let text = "[supervisor]\ngrace_period_s = 1.5\n\n[[process]]\nname = \"world\"\ncommand = \"process_sim\"\nargs = [\"--mode\", \"{mode}\"]\n\n[[process]]\nname = \"agent-{robot}\"\nfor_each = \"robot\"\ncommand = \"robot_agent\"\n";
+        let extra = ["--spin-us".to_string(), "0".to_string()];
+        let agents_only = LaunchFile::from_toml_str(&with_appended_args(text, |name| name.starts_with("agent"), &extra).unwrap()).unwrap();
+        assert_eq!(agents_only.processes[0].args, ["--mode", "{mode}"]);
+        assert_eq!(agents_only.processes[1].args, ["--spin-us", "0"], "a process without args gets them");
+        assert_eq!(agents_only.supervisor, LaunchFile::from_toml_str(text).unwrap().supervisor);
+        let all = LaunchFile::from_toml_str(&with_appended_args(text, |_| true, &extra).unwrap()).unwrap();
+        assert_eq!(all.processes[0].args, ["--mode", "{mode}", "--spin-us", "0"]);
+
+        let error = |text: &str| with_appended_args(text, |_| true, &extra).unwrap_err().to_string();
+        assert!(error("[supervisor]\n").contains("no [[process]]"), "{}", error("[supervisor]\n"));
+        assert!(error("[[process]]\ncommand = \"x\"\n").contains("process[0].name"));
+        assert!(error("[[process]]\nname = \"w\"\nargs = \"--x\"\n").contains("process[0].args"));
+        assert!(error("[[process]\n").contains("launch file <string>"));
     }
 
     #[test]

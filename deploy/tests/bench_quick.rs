@@ -105,11 +105,13 @@ fn quick_loop_benchmark_produces_every_figure() {
         bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
         cpu_latency: Default::default(),
         hosts: Some(layout),
+        spin_us: None,
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
     println!("{}", report.table);
 
     assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
+    assert!(report.table.contains("waits spin before blocking (single host): 50 µs (the processes' default)"), "{}", report.table);
     let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
     assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime"), (9, "lockstep-hosts"), (9, "realtime-hosts")]);
     for r in &report.rows {
@@ -143,5 +145,41 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
     assert!(report.table.contains("late ticks") && report.table.contains("realtime-hosts"), "{}", report.table);
     assert_eq!(csv.lines().count(), 5, "header and four runs: {csv}");
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let args = LoopBenchArgs {
+        quick: true,
+        out: Some(out.path().to_path_buf()),
+        robots: vec![3],
+        ticks: Some(20),
+        realtime_ticks: Some(3),
+        piece_iterations: Some(1),
+        bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
+        cpu_latency: Default::default(),
+        hosts: None,
+        spin_us: Some(0),
+    };
+    let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --spin-us 0 failed: {e}"));
+    assert!(report.table.contains("waits spin before blocking (single host): 0 µs (--spin-us)"), "{}", report.table);
+    assert_eq!(report.rows.iter().map(|r| (r.robots, r.mode, r.ticks)).collect::<Vec<_>>(), [(3, "lockstep", 20), (3, "realtime", 3)]);
+    let launch = deploy::launch::LaunchFile::load(out.path().join("launch-spin-0us.toml")).unwrap();
+    let names: Vec<&str> = launch.processes.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["world", "recorder", "agent-{robot}", "base_station"]);
+    for p in &launch.processes {
+        assert_eq!(p.args[p.args.len() - 2..], ["--spin-us", "0"], "{}", p.name);
+    }
+    // Every process took the argument: each ran its ticks and wrote its stats.
+    for process in ["world", "base_station", "agent-1", "agent-2", "agent-3"] {
+        assert!(out.path().join(format!("run-lockstep-3/data/{process}.stats.json")).is_file(), "{process}");
+    }
+
+    let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/hosts-paper.toml")), ..args };
+    let e = control_loop::run(&with_hosts).unwrap_err().to_string();
+    assert!(e.contains("--spin-us") && e.contains("--hosts"), "{e}");
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }

@@ -539,6 +539,8 @@ fn process_binaries_refuse_bad_arguments_cleanly() {
             (with(&["--scenario", &paper, "--mode", "warp"]), vec!["warp"]),
             (with(&["--scenario", &paper, "--deadline-ms", "soon"]), vec!["--deadline-ms"]),
             (with(&["--scenario", &paper, "--deadline-ms", "18446744073709551615"]), vec!["--deadline-ms"]),
+            (with(&["--scenario", &paper, "--spin-us", "10001"]), vec!["--spin-us", "10001"]),
+            (with(&["--scenario", &paper, "--spin-us", "-5"]), vec!["-5"]),
             (with(&["--scenario", &paper, "--bogus"]), vec!["--bogus"]),
         ];
         match name {

@@ -61,7 +61,21 @@ pub struct CommonArgs {
     /// day: `Instant + deadline` must not overflow).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub deadline_ms: u64,
+    /// How long a wait first polls its inputs (yielding the CPU between looks) before it blocks
+    /// on the WaitSet, in µs; 0 blocks at once. An input that arrives meanwhile costs no
+    /// wake-up of a sleeping process (tens of µs on a VM whose idle vCPUs halt). A wait that
+    /// typically lasts more than [`SPIN_PACE_FACTOR`] times this blocks at once.
+    #[arg(long, default_value_t = DEFAULT_SPIN_US, value_parser = clap::value_parser!(u64).range(0..=MAX_SPIN_US))]
+    pub spin_us: u64,
 }
+
+/// The default of `--spin-us`: longer than waking a halted vCPU on the development VM (~40 µs).
+pub const DEFAULT_SPIN_US: u64 = 50;
+/// The largest `--spin-us`.
+pub const MAX_SPIN_US: u64 = 10_000;
+/// A wait spins only while its typical duration ([`WaitPace`]) is at most this many times the
+/// spin: a 33 ms realtime tick wait then blocks at once instead of polling in vain.
+pub const SPIN_PACE_FACTOR: u32 = 20;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ShellError {
@@ -152,6 +166,17 @@ impl ProcessShell {
         (self.names.qos_profile() == QosProfile::Bridged).then_some(BRIDGE_RECHECK)
     }
 
+    /// The [`Waiter::spinning_for`] time of this process (`--spin-us`).
+    pub fn spin(&self) -> Duration {
+        Duration::from_micros(self.args.spin_us)
+    }
+
+    /// A [`Waiter`] on `sources` that waits the way this process's run needs: rechecking
+    /// across a bridge ([`Self::bridge_recheck`]) and spinning for [`Self::spin`] first.
+    pub fn waiter<'a>(&self, waitset: &'a WaitSet<ipc::Service>, sources: &[&'a dyn WakeupSource]) -> Result<Waiter<'a>, IpcError> {
+        Ok(Waiter::new(waitset, sources)?.rechecking_after(self.bridge_recheck()).spinning_for(self.spin()))
+    }
+
     /// The lockstep per-tick deadline.
     pub fn deadline(&self) -> Duration {
         Duration::from_millis(self.args.deadline_ms)
@@ -231,6 +256,8 @@ pub struct Waiter<'a> {
     attached: Vec<(WaitSetGuard<'a, 'a, ipc::Service>, &'a dyn WakeupSource)>,
     /// See [`Self::rechecking_after`].
     recheck: Option<Duration>,
+    /// See [`Self::spinning_for`].
+    spin: Duration,
 }
 
 /// How soon a bridged process looks again after a wake-up that found its inputs incomplete:
@@ -285,7 +312,7 @@ impl<'a> Waiter<'a> {
                 Ok((guard, source))
             })
             .collect::<Result<_, IpcError>>()?;
-        Ok(Self { waitset, attached, recheck: None })
+        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO })
     }
 
     /// After a wake-up that left `ready()` false, look again within `recheck` (then at doubling
@@ -296,6 +323,16 @@ impl<'a> Waiter<'a> {
     /// notification always follows the sample, so local runs leave this off.
     pub fn rechecking_after(mut self, recheck: Option<Duration>) -> Self {
         self.recheck = recheck;
+        self
+    }
+
+    /// Before blocking, look at the inputs for up to `spin`, yielding the CPU between looks
+    /// (for a wait whose pace is short, see [`spins`]). Where idle CPUs halt, a sleeping
+    /// process costs a halted vCPU's wake-up per input; a spinning one keeps its CPU awake
+    /// and sees the input at once, while the yields let any runnable process go first. The
+    /// wake-ups the inputs sent are consumed by a later wait, which then returns at once.
+    pub fn spinning_for(mut self, spin: Duration) -> Self {
+        self.spin = spin;
         self
     }
 
@@ -320,6 +357,15 @@ impl<'a> Waiter<'a> {
         let mut slice = first_slice;
         let started = Instant::now();
         let mut last_sweep = started;
+        if spins(self.spin, pace) {
+            while started.elapsed() < self.spin {
+                if ready() {
+                    pace.record(started.elapsed());
+                    return Ok(WaitEnd::Ready);
+                }
+                std::thread::yield_now();
+            }
+        }
         loop {
             if ready() {
                 pace.record(started.elapsed());
@@ -355,6 +401,13 @@ impl<'a> Waiter<'a> {
             slice = next_slice(fired, self.recheck, first_slice, slice);
         }
     }
+}
+
+/// Whether a wait of this pace spins for `spin` before blocking: only if its typical duration
+/// (or, before the first, nothing) says the input may well come within [`SPIN_PACE_FACTOR`]
+/// spins.
+fn spins(spin: Duration, pace: &WaitPace) -> bool {
+    !spin.is_zero() && pace.typical().is_none_or(|typical| typical <= spin * SPIN_PACE_FACTOR)
 }
 
 /// The timeout of a wait's next round: after a wake-up the pace's first slice (or the recheck
@@ -405,6 +458,19 @@ mod tests {
         assert_eq!(seen, [ms(1), ms(2), ms(4), ms(8), ms(16), ms(25)]);
         // A pace shorter than the recheck period wins.
         assert_eq!(next_slice(true, Some(ms(5)), ms(2), ms(2)), ms(2));
+    }
+
+    #[test]
+    fn a_wait_spins_only_while_its_pace_is_short() {
+        let us = Duration::from_micros;
+        let mut pace = WaitPace::default();
+        assert!(spins(us(50), &pace), "no pace yet: spin");
+        assert!(!spins(Duration::ZERO, &pace), "--spin-us 0 never spins");
+        pace.record(us(1000));
+        assert!(spins(us(50), &pace), "1 ms is 20 spins of 50 us");
+        pace.record(us(33_000));
+        assert!(!spins(us(50), &pace), "a realtime tick wait (typical {:?}) blocks at once", pace.typical());
+        assert!(spins(us(5000), &pace));
     }
 
     #[derive(Debug, clap::Parser)]

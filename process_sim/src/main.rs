@@ -5,7 +5,7 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use process_sim::recorder_gate::RecorderGate;
 use process_sim::world::World;
@@ -55,7 +55,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Statuses matter only for the hellos: the inbox closes after start-up, so the agents'
     // statuses of every tick do not wake the world.
     let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
-    let startup_waiter = Waiter::new(&waitset, &[&commands, &statuses, &graphs])?.rechecking_after(shell.bridge_recheck());
+    let startup_waiter = shell.waiter(&waitset, &[&commands, &statuses, &graphs])?;
     let end = startup_waiter.wait_until(startup, || {
         statuses.drain(&ctx, |m| {
             if m.tick == AgentStatus::HELLO {
@@ -76,7 +76,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // robot's status, and a robot sends its command before its status, so the commands are
     // queued by then (a late one is found on the next look, at most 25 ms later). The recorder
     // wakes the world only when it has fallen behind, which is when the world may wait for it.
-    let waiter = Waiter::new(&waitset, &[&graphs, &recorder_progress])?.rechecking_after(shell.bridge_recheck());
+    let waiter = shell.waiter(&waitset, &[&graphs, &recorder_progress])?;
     match end {
         WaitEnd::Ready => info!("all {n} agents and the base station are up"),
         WaitEnd::Terminate => return Ok(()),

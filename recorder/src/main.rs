@@ -7,7 +7,7 @@ use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
-use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, Waiter, init_logging};
+use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, init_logging};
 use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
@@ -209,7 +209,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Woken once a tick, by the world, it drains every channel then: each connection queues at
     // most a tick or two of samples, well within its depth, and the processes of the loop do
     // not pay a wake-up syscall for the recorder on every message.
-    let waiter = Waiter::new(&waitset, &[&inboxes.ticks])?.rechecking_after(shell.bridge_recheck());
+    let waiter = shell.waiter(&waitset, &[&inboxes.ticks])?;
     let (tx, rx) = crossbeam::channel::bounded::<Captured>(args.queue_capacity);
     let writer_thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || write_loop(writer, rx))?;
     shell.signal_ready()?;

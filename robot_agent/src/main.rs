@@ -4,7 +4,7 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, Waiter};
+use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use robot_agent::controller::ControlMode;
@@ -91,7 +91,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // graph in force for tick t is published before WorldTick(t) (the world waits for it), and
     // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
     // skip the wake-up syscall.
-    let waiter = Waiter::new(&waitset, &[&ticks_in, &doorbell])?.rechecking_after(shell.bridge_recheck());
+    let waiter = shell.waiter(&waitset, &[&ticks_in, &doorbell])?;
     let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
     let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
     restore_after_restart(&mut core, &records_path, &state_path);

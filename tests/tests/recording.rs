@@ -169,13 +169,9 @@ fn an_interrupted_run_still_leaves_a_finished_recording() {
 
 /// The embedded launch file, written into `dir` with the world's lockstep deadline set.
 fn launch_with_world_deadline(dir: &Path, deadline_ms: u64) -> std::path::PathBuf {
-    let mut launch: toml::Table = deploy::cmd_run::DEFAULT_LAUNCH_TOML.parse().unwrap();
-    let processes = launch["process"].as_array_mut().unwrap();
-    let world = processes.iter_mut().find(|p| p["name"].as_str() == Some("world")).unwrap();
-    let args = world["args"].as_array_mut().unwrap();
-    args.extend(["--deadline-ms".into(), deadline_ms.to_string().into()]);
+    let text = deploy::launch::with_appended_args(deploy::cmd_run::DEFAULT_LAUNCH_TOML, |name| name == "world", &["--deadline-ms".into(), deadline_ms.to_string()]).unwrap();
     let path = dir.join("launch.toml");
-    std::fs::write(&path, toml::to_string(&launch).unwrap()).unwrap();
+    std::fs::write(&path, text).unwrap();
     path
 }
 

@@ -89,6 +89,10 @@ pub struct LoopBenchArgs {
     /// hosts through the zenoh link tunnel, beside the single-host figures of the same team.
     #[arg(long, value_name = "LAYOUT")]
     pub hosts: Option<PathBuf>,
+    /// Pass `--spin-us` to every process of the single-host runs (default: the processes' own,
+    /// 50 µs); 0 makes every wait block at once, the runtime's behaviour before spinning.
+    #[arg(long, value_name = "MICROSECONDS", conflicts_with = "hosts", value_parser = clap::value_parser!(u64).range(0..=ipc_types::runtime::MAX_SPIN_US))]
+    pub spin_us: Option<u64>,
 }
 
 /// Peak memory of one run.
@@ -174,6 +178,9 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
             return Err(BenchError::Argument(format!("--robots {n}: a team has 2..={} robots", ipc_types::MAX_ROBOTS)));
         }
     }
+    if args.spin_us.is_some() && args.hosts.is_some() {
+        return Err(BenchError::Argument("--spin-us applies to single-host runs only; it cannot be combined with --hosts".into()));
+    }
     let bin_dir = super::binary_dir(args.bin_dir.as_deref(), "robot_agent")?;
     for needed in ["process_sim", "base_station"] {
         if !bin_dir.join(needed).exists() {
@@ -191,19 +198,24 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         // The single-host figures of the team the layout spreads, to compare with.
         robots.push(n);
     }
+    let single_host = match args.spin_us {
+        Some(spin_us) => Placement::Launch(spin_launch_file(&out_dir, spin_us)?),
+        None => Placement::Default,
+    };
     for &n in &robots {
         let scenario = generated_scenario(n, ticks)?;
         pieces.extend(time_pieces(&scenario, piece_iterations)?);
-        rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir, None)?);
+        rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir, &single_host)?);
     }
     let smallest = robots.iter().copied().min().unwrap_or(9);
-    rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, None)?);
+    rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, &single_host)?);
     if let (Some(layout), Some(n)) = (args.hosts.as_deref(), hosts_team) {
         if smallest != n {
-            rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, None)?);
+            rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, &single_host)?);
         }
-        rows.push(run_team(&generated_scenario(n, ticks)?, Mode::Lockstep, &out_dir, &bin_dir, Some(layout))?);
-        rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, Some(layout))?);
+        let hosts = Placement::Hosts(layout.to_path_buf());
+        rows.push(run_team(&generated_scenario(n, ticks)?, Mode::Lockstep, &out_dir, &bin_dir, &hosts)?);
+        rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, &hosts)?);
     }
 
     let files = vec![out_dir.join("loop.csv"), out_dir.join("loop_pieces.csv"), out_dir.join("loop_memory.csv"), out_dir.join("loop.png")];
@@ -213,7 +225,15 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     super::plot::ticks_per_second(&files[3], &rows)?;
     let mut table = format!("resmon bench loop: generated teams with the paper's process, {ticks} lockstep ticks each, realtime {realtime_ticks} ticks\n");
     table.push_str(&super::machine_description());
-    table.push_str(&format!("\n{}\nOPENBLAS_NUM_THREADS={}\n\n", crate::cpu_latency::describe(latency.as_ref()), std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())));
+    let spin = match args.spin_us {
+        Some(us) => format!("{us} µs (--spin-us)"),
+        None => format!("{} µs (the processes' default)", ipc_types::runtime::DEFAULT_SPIN_US),
+    };
+    table.push_str(&format!(
+        "\n{}\nOPENBLAS_NUM_THREADS={}\nwaits spin before blocking (single host): {spin}\n\n",
+        crate::cpu_latency::describe(latency.as_ref()),
+        std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())
+    ));
     table.push_str(&render(&rows, &pieces));
     table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));
     Ok(LoopReport { table, rows, pieces, out_dir, files })
@@ -328,10 +348,36 @@ fn layout_team_size(layout: &Path) -> Result<usize, BenchError> {
     Ok(n)
 }
 
-/// Runs the process set once on `scenario` (across the simulated hosts of `hosts`, if given)
-/// and collects its figures.
-fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, hosts: Option<&Path>) -> Result<LoopRow, BenchError> {
+/// Where and how a run's processes are launched.
+enum Placement {
+    /// The embedded launch file, on this host.
+    Default,
+    /// This launch file, on this host.
+    Launch(PathBuf),
+    /// Across the simulated hosts of this layout.
+    Hosts(PathBuf),
+}
+
+/// The embedded launch file with `--spin-us spin_us` for every process, written into `out_dir`.
+fn spin_launch_file(out_dir: &Path, spin_us: u64) -> Result<PathBuf, BenchError> {
+    let text = crate::launch::with_appended_args(cmd_run::DEFAULT_LAUNCH_TOML, |_| true, &["--spin-us".into(), spin_us.to_string()])
+        .map_err(|e| BenchError::Argument(format!("--spin-us: {e}")))?;
+    let path = out_dir.join(format!("launch-spin-{spin_us}us.toml"));
+    super::write_file(&path, &text)?;
+    Ok(path)
+}
+
+/// Runs the process set once on `scenario`, placed as `placement` says, and collects its figures.
+fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, placement: &Placement) -> Result<LoopRow, BenchError> {
     let n = scenario.robot_count();
+    let hosts = match placement {
+        Placement::Hosts(layout) => Some(layout.as_path()),
+        _ => None,
+    };
+    let launch = match placement {
+        Placement::Launch(file) => Some(file.clone()),
+        _ => None,
+    };
     let label = match (mode, hosts.is_some()) {
         (Mode::Lockstep, false) => "lockstep",
         (Mode::Realtime, false) => "realtime",
@@ -350,7 +396,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, hos
         mode,
         out: Some(run_dir.clone()),
         quiet: true,
-        launch: None,
+        launch,
         bin_dir: Some(bin_dir.to_path_buf()),
         prefix: Some(guard.prefix.clone()),
         cpu_latency: Default::default(),
