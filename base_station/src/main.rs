@@ -98,6 +98,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());
     let mut ticks_seen = false;
     let mut graph_sent = Instant::now();
+    // decided_tick of the graph last published (u64::MAX: the start-up graph).
+    let mut last_decided = u64::MAX;
+    let bridged = shell.bridge_recheck().is_some();
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
@@ -149,6 +152,13 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // A restarted agent's hello wakes us: it gets the graph in force from the
                 // history, which it waits for before answering this tick.
                 let _ = graph_out.update_connections();
+                // Across hosts, the graph last published again now and then: an agent whose
+                // host's tunnel bridged the graph service only after it was sent (e.g. after the
+                // last start-up repeat) waits for it before answering, and would cost a deadline.
+                if bridged && graph_sent.elapsed() >= STARTUP_REPEAT {
+                    let _ = graph_out.send(&station.message(last_decided));
+                    graph_sent = Instant::now();
+                }
                 statuses_in.drain(&ctx, |m| on_status(m, &mut heard, &mut statuses));
                 reports_in.drain(&ctx, |r| {
                     reported[r.robot as usize] |= 1 << r.sensor;
@@ -219,6 +229,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             records.flush()?;
         }
         graph_out.send(&station.message(t))?;
+        (last_decided, graph_sent) = (t, Instant::now());
     }
     records.flush()?;
     let mut stats = ProcessStats { process: "base_station".into(), deadline_misses, ..Default::default() };

@@ -64,13 +64,26 @@ pub struct CommonArgs {
     /// How long a wait first polls its inputs (yielding the CPU between looks) before it blocks
     /// on the WaitSet, in µs; 0 blocks at once. An input that arrives meanwhile costs no
     /// wake-up of a sleeping process (tens of µs on a VM whose idle vCPUs halt). A wait that
-    /// typically lasts more than [`SPIN_PACE_FACTOR`] times this blocks at once.
-    #[arg(long, default_value_t = DEFAULT_SPIN_US, value_parser = clap::value_parser!(u64).range(0..=MAX_SPIN_US))]
-    pub spin_us: u64,
+    /// typically lasts more than [`SPIN_PACE_FACTOR`] times this blocks at once. Default: 50 in
+    /// a local run, 0 with `--qos bridged` (the tunnels need the CPU more).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=MAX_SPIN_US))]
+    pub spin_us: Option<u64>,
 }
 
-/// The default of `--spin-us`: longer than waking a halted vCPU on the development VM (~40 µs).
+/// The default of `--spin-us` in a local run: longer than waking a halted vCPU on the
+/// development VM (~40 µs).
 pub const DEFAULT_SPIN_US: u64 = 50;
+/// The spin of a process given `--spin-us` (if any) and `--qos`: [`DEFAULT_SPIN_US`] in a
+/// local run, none across hosts, where the tunnels share the CPUs and their latency (ms)
+/// dwarfs a wake-up's.
+pub fn spin_of(spin_us: Option<u64>, qos: QosProfile) -> Duration {
+    let default = match qos {
+        QosProfile::Local => DEFAULT_SPIN_US,
+        QosProfile::Bridged => 0,
+    };
+    Duration::from_micros(spin_us.unwrap_or(default))
+}
+
 /// The largest `--spin-us`.
 pub const MAX_SPIN_US: u64 = 10_000;
 /// A wait spins only while its typical duration ([`WaitPace`]) is at most this many times the
@@ -168,7 +181,7 @@ impl ProcessShell {
 
     /// The [`Waiter::spinning_for`] time of this process (`--spin-us`).
     pub fn spin(&self) -> Duration {
-        Duration::from_micros(self.args.spin_us)
+        spin_of(self.args.spin_us, self.args.qos)
     }
 
     /// A [`Waiter`] on `sources` that waits the way this process's run needs: rechecking
@@ -458,6 +471,20 @@ mod tests {
         assert_eq!(seen, [ms(1), ms(2), ms(4), ms(8), ms(16), ms(25)]);
         // A pace shorter than the recheck period wins.
         assert_eq!(next_slice(true, Some(ms(5)), ms(2), ms(2)), ms(2));
+    }
+
+    #[test]
+    fn processes_spin_50_us_by_default_on_one_host_and_not_across_hosts() {
+        let spin = |argv: &[&str]| {
+            let cli = Cli::try_parse_from(["p", "--scenario", "s", "--run-dir", "/tmp", "--prefix", "x"].iter().chain(argv)).expect("valid");
+            spin_of(cli.common.spin_us, cli.common.qos)
+        };
+        assert_eq!(spin(&[]), Duration::from_micros(50));
+        assert_eq!(spin(&["--qos", "bridged"]), Duration::ZERO);
+        assert_eq!(spin(&["--spin-us", "7", "--qos", "bridged"]), Duration::from_micros(7));
+        assert_eq!(spin(&["--spin-us", "0"]), Duration::ZERO);
+        let err = Cli::try_parse_from(["p", "--scenario", "s", "--run-dir", "/tmp", "--prefix", "x", "--spin-us", "10001"]).unwrap_err();
+        assert!(err.to_string().contains("--spin-us") && err.to_string().contains("10001"), "{err}");
     }
 
     #[test]
