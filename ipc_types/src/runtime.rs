@@ -340,7 +340,7 @@ impl<'a> Waiter<'a> {
     }
 
     /// Before blocking, look at the inputs for up to `spin`, yielding the CPU between looks
-    /// (for a wait whose pace is short, see [`spins`]). Where idle CPUs halt, a sleeping
+    /// (only for a wait whose pace is short, see [`SPIN_PACE_FACTOR`]). Where idle CPUs halt, a sleeping
     /// process costs a halted vCPU's wake-up per input; a spinning one keeps its CPU awake
     /// and sees the input at once, while the yields let any runnable process go first. The
     /// wake-ups the inputs sent are consumed by a later wait, which then returns at once.
