@@ -152,7 +152,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     warn!("cannot follow the measurements of every graph neighbour ({follow_failures} failures so far): {e}");
                 }
             }
-            collect_shares(&shares_in, &ctx, u128::MAX, me, &core, &mut shared);
+            // Measurements of a tick come only after the tick: drain them once it is here (each
+            // look at the followed robots walks their connections, a quarter of an agent's CPU
+            // at N = 64 when it ran on every wake-up of this wait).
+            if input.pending {
+                collect_shares(&shares_in, &ctx, u128::MAX, me, &core, &mut shared);
+            }
             // Lockstep: with the graph in force too (across hosts it may come after the tick).
             input.pending && !(lockstep && input.graph_seen && !graph_covers_tick(graph_decided, input.tick))
         })?;
