@@ -43,6 +43,16 @@ fn bits_u32(mask: u128) -> Vec<u32> {
     team_model::graph::bits(mask).map(|i| i as u32).collect()
 }
 
+/// Publishes the graph last published (`decided_tick = last_decided`) again if that was more
+/// than [`STARTUP_REPEAT`] ago: a bridge to another host passes on only what is sent after it
+/// connected, and agents there wait for the graph (the start-up one for tick 0).
+fn publish_graph_again_if_due(graph_out: &mut Outbox<DesiredGraph>, station: &StationCore, last_decided: u64, sent: &mut Instant) {
+    if sent.elapsed() >= STARTUP_REPEAT {
+        let _ = graph_out.send(&station.message(last_decided));
+        *sent = Instant::now();
+    }
+}
+
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Checked before any IPC resource exists; a finite value beyond `Duration` is refused too.
     let grace = Some(args.robot_lost_grace_s)
@@ -100,18 +110,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut graph_sent = Instant::now();
     // decided_tick of the graph last published (u64::MAX: the start-up graph).
     let mut last_decided = u64::MAX;
-    let bridged = shell.bridge_recheck().is_some();
+    let bridged = shell.bridged();
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
             // Late subscribers (a restarted agent) get the last graph from the history.
             let _ = graph_out.update_connections();
-            // Until the first tick, the start-up graph again now and then: a bridge to another
-            // host passes on only what is sent after it connected, and agents there need it
-            // for tick 0.
-            if !ticks_seen && graph_sent.elapsed() >= STARTUP_REPEAT {
-                let _ = graph_out.send(&station.message(u64::MAX));
-                graph_sent = Instant::now();
+            // Until the first tick, the start-up graph again now and then.
+            if !ticks_seen {
+                publish_graph_again_if_due(&mut graph_out, &station, last_decided, &mut graph_sent);
             }
             ticks_in.drain(&ctx, |t| {
                 if tick.as_ref().is_none_or(|old| t.tick > old.tick || t.flags & WORLD_TICK_FINAL != 0) {
@@ -152,12 +159,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // A restarted agent's hello wakes us: it gets the graph in force from the
                 // history, which it waits for before answering this tick.
                 let _ = graph_out.update_connections();
-                // Across hosts, the graph last published again now and then: an agent whose
-                // host's tunnel bridged the graph service only after it was sent (e.g. after the
-                // last start-up repeat) waits for it before answering, and would cost a deadline.
-                if bridged && graph_sent.elapsed() >= STARTUP_REPEAT {
-                    let _ = graph_out.send(&station.message(last_decided));
-                    graph_sent = Instant::now();
+                // Across hosts also here: an agent whose host bridged the graph service after the
+                // last start-up repeat waits for the graph before answering this tick.
+                if bridged {
+                    publish_graph_again_if_due(&mut graph_out, &station, last_decided, &mut graph_sent);
                 }
                 statuses_in.drain(&ctx, |m| on_status(m, &mut heard, &mut statuses));
                 reports_in.drain(&ctx, |r| {

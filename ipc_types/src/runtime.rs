@@ -173,10 +173,15 @@ impl ProcessShell {
         }
     }
 
+    /// Whether this process's run spans bridged domains (`--qos bridged`).
+    pub fn bridged(&self) -> bool {
+        self.names.qos_profile() == QosProfile::Bridged
+    }
+
     /// The [`Waiter::rechecking_after`] period of this process: [`BRIDGE_RECHECK`] when its run
     /// spans bridged domains.
     pub fn bridge_recheck(&self) -> Option<Duration> {
-        (self.names.qos_profile() == QosProfile::Bridged).then_some(BRIDGE_RECHECK)
+        self.bridged().then_some(BRIDGE_RECHECK)
     }
 
     /// The [`Waiter::spinning_for`] time of this process (`--spin-us`).
@@ -370,15 +375,7 @@ impl<'a> Waiter<'a> {
         let mut slice = first_slice;
         let started = Instant::now();
         let mut last_sweep = started;
-        if spins(self.spin, pace) {
-            while started.elapsed() < self.spin {
-                if ready() {
-                    pace.record(started.elapsed());
-                    return Ok(WaitEnd::Ready);
-                }
-                std::thread::yield_now();
-            }
-        }
+        let spin_until = spins(self.spin, pace).then(|| started + self.spin);
         loop {
             if ready() {
                 pace.record(started.elapsed());
@@ -387,6 +384,10 @@ impl<'a> Waiter<'a> {
             let now = Instant::now();
             if now >= deadline {
                 return Ok(WaitEnd::Deadline);
+            }
+            if spin_until.is_some_and(|until| now < until) {
+                std::thread::yield_now();
+                continue;
             }
             let mut fired = false;
             let on_event = |id: WaitSetAttachmentId<ipc::Service>| {

@@ -116,9 +116,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // decided_tick of the newest graph received.
     let mut graph_decided: Option<u64> = None;
     let lockstep = shell.args.mode == Mode::Lockstep;
-    // Across hosts: the robots our last measurement went to, and when it was last sent (see the
-    // tick wait).
-    let bridged = shell.bridge_recheck().is_some();
+    // Across hosts only: the robots our last measurement went to, and when it was last sent
+    // (see resend_share_if_due).
+    let bridged = shell.bridged();
     let mut share_sent: Option<(u128, Instant)> = None;
     let (mut tick_pace, mut shares_pace) = (WaitPace::default(), WaitPace::default());
     loop {
@@ -129,9 +129,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             let _ = share_out.update_connections();
             let _ = status_out.update_connections();
             let _ = report_out.update_connections();
-            if bridged {
-                resend_share_if_due(&mut share_out, &share, &mut share_sent);
-            }
+            resend_share_if_due(&mut share_out, &share, &mut share_sent);
             graphs_in.drain(&ctx, |g| take_graph(&mut core, &mut graph_decided, g));
             acks_in.drain(&ctx, |a| {
                 if a.robot as usize == me {
@@ -200,7 +198,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         let expected = core.fused_neighbours(poses);
         let expected_mask = expected.iter().fold(0u128, |m, &j| m | 1u128 << j);
         share_out.send_to(&share, expected_mask)?;
-        share_sent = Some((expected_mask, Instant::now()));
+        share_sent = bridged.then(|| (expected_mask, Instant::now()));
         let wait = match shell.args.mode {
             Mode::Lockstep => shell.deadline(),
             Mode::Realtime => REALTIME_SHARE_WAIT,
@@ -208,9 +206,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         let end = waiter.wait_until_paced(Instant::now() + wait, &mut shares_pace, || {
             // A restarted neighbour gets our measurement of this tick from the history.
             let _ = share_out.update_connections();
-            if bridged {
-                resend_share_if_due(&mut share_out, &share, &mut share_sent);
-            }
+            resend_share_if_due(&mut share_out, &share, &mut share_sent);
             let heard = |shared: &BTreeMap<u64, Vec<Rows>>| shared.get(&t).map_or(0, |v| v.iter().fold(0u128, |m, r| m | 1u128 << r.robot));
             // Only the neighbours still missing: the others sent theirs of this tick.
             let missing = expected_mask & !heard(&shared);
@@ -338,8 +334,8 @@ fn save_state(path: &std::path::Path, st: &AgentState) {
     }
 }
 
-/// Across hosts, sends our last measurement again if it went out more than [`STARTUP_REPEAT`]
-/// ago (to the robots it went to): a neighbour on another host whose tunnel bridged our
+/// Across hosts (`sent` is kept only there), sends our last measurement again if it went out
+/// more than [`STARTUP_REPEAT`] ago (to the robots it went to): a neighbour on another host whose tunnel bridged our
 /// measurement service only after we sent it (at start-up) would otherwise wait for it until
 /// the deadline, and hold the tick. Receivers keep one measurement per robot and tick.
 fn resend_share_if_due(share_out: &mut Outbox<SharedMeasurement>, share: &SharedMeasurement, sent: &mut Option<(u128, Instant)>) {
