@@ -9,11 +9,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::graph::distance;
 use team_model::sensors::{per_drone_sensor, set_members, PAPER_REDUCED_ROWS};
-use team_model::{Graph, ProcessModel, Scenario, SensorSet, TeamModel, MAX_ROBOTS};
+use team_model::{Graph, ProcessModel, SensorSet, TeamModel, MAX_ROBOTS};
 use thiserror::Error;
 
-/// The paper scenario file (deploy/scenarios/paper.toml).
-pub const PAPER_SCENARIO: &str = include_str!("../../deploy/scenarios/paper.toml");
 
 /// Attempts (fresh positions and sensors) before `generated_instance` gives up.
 const MAX_ATTEMPTS: usize = 500;
@@ -200,7 +198,7 @@ pub struct PaperDecision {
 /// The paper scenario's model and its six decisions, each starting from the graph the exact
 /// policy (`planner::plan`, `Policy::Exact`) chose after the previous failure.
 pub fn paper_fault_instances() -> Result<(TeamModel, Vec<PaperDecision>), InstanceError> {
-    let scenario = Scenario::from_toml_str(PAPER_SCENARIO, "deploy/scenarios/paper.toml").map_err(|e| InstanceError::Scenario(e.to_string()))?;
+    let scenario = team_model::embedded::PAPER.load().map_err(|e| InstanceError::Scenario(e.to_string()))?;
     let mut graph = scenario.initial_graph.clone();
     let mut decisions = Vec::new();
     for (k, &event) in scenario.failures().iter().enumerate() {
@@ -239,7 +237,7 @@ mod tests {
 
     #[test]
     fn paper_model_matches_the_paper_scenario() {
-        let s = Scenario::from_toml_str(PAPER_SCENARIO, "paper").unwrap();
+        let s = team_model::embedded::paper();
         let m = paper_model();
         assert_eq!(m.state_dim(), s.team.state_dim());
         for k in 0..5 {

@@ -385,7 +385,7 @@ mod tests {
     }
 
     fn paper() -> Scenario {
-        Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()
+        team_model::embedded::paper()
     }
 
     #[test]
@@ -442,7 +442,7 @@ mod tests {
         let Some(BaseRecord::TeamChanged { lost, removed, alive, .. }) = st.change_team(1 << 1, 0, 40, &poses) else { panic!("no team change") };
         assert_eq!(lost, vec![2]);
         assert_eq!(alive, vec![1, 3, 4, 5, 6, 7, 8, 9]);
-        assert!(removed.iter().all(|e| e.contains(&2)) && removed.len() == 7, "robot 2's seven edges go: {removed:?}");
+        assert!(removed.iter().all(|e| e.contains(&2)) && removed.len() == s.initial_graph.degree(1), "every edge of robot 2 goes: {removed:?}");
         assert_eq!(st.graph().degree(1), 0);
         assert!(crate::planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
         assert!(st.change_team(1 << 1, 0, 41, &poses).is_none(), "already lost");

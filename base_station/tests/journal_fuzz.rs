@@ -172,7 +172,7 @@ proptest! {
 // Restore with duplicated entries
 
 fn paper() -> Scenario {
-    Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").expect("paper scenario")
+    team_model::embedded::paper()
 }
 
 /// A journal as the base station writes it: for each of the first `faults` scheduled failures

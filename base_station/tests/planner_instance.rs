@@ -6,7 +6,7 @@ use serde_json::{json, Value};
 use team_model::Scenario;
 
 fn paper() -> Scenario {
-    Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").expect("paper scenario")
+    team_model::embedded::paper()
 }
 
 fn rows(m: &nalgebra::DMatrix<f64>) -> Value {

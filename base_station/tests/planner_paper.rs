@@ -4,7 +4,7 @@ use base_station::planner::{plan, PlanRequest, PlanStatus, Policy};
 use team_model::{Graph, Scenario};
 
 fn paper() -> Scenario {
-    Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").expect("paper scenario")
+    team_model::embedded::paper()
 }
 
 /// Replays the six failures with `policy`, each decision starting from the previous one's graph.

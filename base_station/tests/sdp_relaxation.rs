@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use team_model::sensors::{per_drone_sensor, PAPER_REDUCED_ROWS};
 use team_model::{Graph, ProcessModel, Scenario, SensorSet, TeamModel};
 
-const PAPER: &str = include_str!("../../deploy/scenarios/paper.toml");
+const PAPER: &str = team_model::embedded::PAPER.toml;
 const RELATIVE: f64 = 1e-6;
 
 fn rel_diff(a: f64, b: f64) -> f64 {

@@ -8,7 +8,7 @@ use std::time::Duration;
 use team_model::{Graph, Scenario, SensorSet, TeamModel};
 
 fn paper() -> Scenario {
-    Scenario::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/scenarios/paper.toml"))).unwrap()
+    team_model::embedded::paper()
 }
 
 /// 1-based sensor ids as in the paper, to a 0-based mask.

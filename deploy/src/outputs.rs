@@ -11,7 +11,7 @@ use team_model::sensors::set_members;
 use team_model::Scenario;
 
 /// The process name of the recorder's stats.
-const RECORDER: &str = "recorder";
+use ipc_types::records::{agent_process, BASE_STATION_PROCESS, RECORDER_PROCESS as RECORDER, WORLD_PROCESS};
 
 /// One fault of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,14 +93,14 @@ pub fn read_records(run_dir: &Path, s: &Scenario) -> Result<RunRecords, RecordEr
     };
     let mut agents = Vec::new();
     for id in 1..=s.robot_count() {
-        agents.push(match optional(&format!("agent-{id}.jsonl"))? {
+        agents.push(match optional(&format!("{}.jsonl", agent_process(id)))? {
             Some(p) => latest_per_tick(read_jsonl(&p)?),
             None => Vec::new(),
         });
     }
     let mut stats = Vec::new();
     // The recorder's counters too: messages it dropped show in `recorder_dropped`.
-    let names = std::iter::once("world".to_string()).chain(std::iter::once("base_station".to_string())).chain((1..=s.robot_count()).map(|i| format!("agent-{i}"))).chain(std::iter::once(RECORDER.to_string()));
+    let names = [WORLD_PROCESS, BASE_STATION_PROCESS].map(String::from).into_iter().chain((1..=s.robot_count()).map(agent_process)).chain(std::iter::once(RECORDER.to_string()));
     for name in names {
         if let Some(p) = optional(&format!("{name}.stats.json"))? {
             let text = std::fs::read_to_string(&p).map_err(|source| RecordError::Open { path: p.clone(), source })?;
@@ -342,7 +342,7 @@ mod tests {
         let sum = summarize(&s, &RunRecords { world, agents, base, stats });
         assert_eq!(sum.faults[0].assembled_tick, Some(190));
         assert!(sum.final_edges.contains(&[5, 8]));
-        assert_eq!(sum.final_edges.len(), 20);
+        assert_eq!(sum.final_edges.len(), s.initial_graph.edge_count() + 1);
         assert_eq!(sum.final_resources[6], Vec::<usize>::new());
         assert_eq!(sum.invalid_messages, 2);
         let r = &sum.robots[0];

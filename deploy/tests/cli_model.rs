@@ -11,7 +11,7 @@ fn resmon(args: &[&str]) -> std::process::Output {
 }
 
 fn paper() -> Scenario {
-    Scenario::from_toml_str(include_str!("../scenarios/paper.toml"), "paper").unwrap()
+    Scenario::from_toml_str(team_model::embedded::PAPER.toml, "paper").unwrap()
 }
 
 #[test]
@@ -52,8 +52,10 @@ fn model_json_for_the_paper_scenario() {
     // Robots: the scenario's sensors and graph, OHO ⇔ finite trace ⇔ λ_min > 0; J is the mean.
     let robots = v["robots"].as_array().unwrap();
     assert_eq!(robots.len(), 9);
-    assert_eq!(robots[0]["sensors"], serde_json::json!([1, 2]));
-    assert_eq!(robots[0]["neighbours"], serde_json::json!([2, 3, 7, 8, 9]));
+    let sensors_of_robot_1: Vec<usize> = team_model::sensors::set_members(s.initial_resources[0]).map(|k| k + 1).collect();
+    let neighbours_of_robot_1: Vec<usize> = (1..9).filter(|&j| s.initial_graph.has_edge(0, j)).map(|j| j + 1).collect();
+    assert_eq!(robots[0]["sensors"], serde_json::json!(sensors_of_robot_1));
+    assert_eq!(robots[0]["neighbours"], serde_json::json!(neighbours_of_robot_1));
     let mut sum = 0.0;
     for r in robots {
         assert_eq!(r["oho"], true);
@@ -81,7 +83,7 @@ fn model_table_is_readable() {
 fn broken_scenario_names_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("broken.toml");
-    let text = include_str!("../scenarios/paper.toml").replace("tick = 300\nrobot = 9", "tick = 300\nrobot = 19");
+    let text = team_model::embedded::PAPER.toml.replace("tick = 300\nrobot = 9", "tick = 300\nrobot = 19");
     std::fs::write(&path, text).unwrap();
     let out = resmon(&["model", path.to_str().unwrap()]);
     assert!(!out.status.success());

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use toml::{Table, Value};
 
 const PAPER_LAUNCH: &str = include_str!("../launch/paper.toml");
-const PAPER_SCENARIO: &str = include_str!("../scenarios/paper.toml");
+const PAPER_SCENARIO: &str = team_model::embedded::PAPER.toml;
 
 fn config(cases: u32) -> ProptestConfig {
     ProptestConfig { cases, failure_persistence: None, ..ProptestConfig::default() }

@@ -508,12 +508,16 @@ mod tests {
     }
 
     fn shell_with(extra: &[&str]) -> ProcessShell {
-        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/scenarios/paper.toml");
         let prefix = format!("domtest{}", std::process::id());
-        let mut argv = vec!["p", "--scenario", scenario, "--run-dir", "/tmp", "--prefix", &prefix];
+        let scenario = std::env::temp_dir().join(format!("{prefix}.toml"));
+        std::fs::write(&scenario, team_model::embedded::PAPER.toml).expect("write the scenario");
+        let scenario = scenario.to_str().expect("a UTF-8 temp dir").to_owned();
+        let mut argv = vec!["p", "--scenario", &scenario, "--run-dir", "/tmp", "--prefix", &prefix];
         argv.extend_from_slice(extra);
         let cli = Cli::try_parse_from(argv).expect("valid command line");
-        ProcessShell::start(&cli.common, "domain-test").expect("shell")
+        let shell = ProcessShell::start(&cli.common, "domain-test").expect("shell");
+        let _ = std::fs::remove_file(&scenario);
+        shell
     }
 
     #[test]

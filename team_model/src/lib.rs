@@ -8,6 +8,7 @@
 //! Θ_k(0,T) → `TeamModel::sensor_gramian`; Γ → `&[SensorSet]` (one bitmask per robot);
 //! Ā → `Graph::closed_adjacency`; O_i → `TeamModel::one_hop_gramian`; J → `TeamModel::objective`.
 
+pub mod embedded;
 pub mod gramian;
 pub mod graph;
 pub mod linalg;

@@ -11,7 +11,7 @@ use team_model::scenario::ScenarioFile;
 use team_model::{Scenario, ScenarioError};
 use toml::{Table, Value};
 
-const PAPER: &str = include_str!("../../deploy/scenarios/paper.toml");
+const PAPER: &str = team_model::embedded::PAPER.toml;
 
 /// A small explicit process (a, b, initial_state) with `matrices` sensors: the other branch of
 /// the format.
@@ -452,7 +452,7 @@ fn type_errors_name_the_key() {
         ("time_step = 0.033", "time_step = \"fast\"", "team.time_step"),
         ("ticks = 1050", "ticks = -5", "team.ticks"),
         ("id = 4\n", "id = 4.5\n", "robot.id"),
-        ("sensors = [5]\n", "sensors = \"5\"\n", "robot.sensors"),
+        ("sensors = [4]\n", "sensors = \"4\"\n", "robot.sensors"),
         ("tick = 450", "tick = true", "failure.tick"),
         ("ticks = 1050\n", "\n", "ticks"),
     ];

@@ -6,7 +6,7 @@ use serde_json::Value;
 use std::path::Path;
 use team_model::Scenario;
 
-pub const PAPER_TOML: &str = include_str!("../../../deploy/scenarios/paper.toml");
+pub const PAPER_TOML: &str = team_model::embedded::PAPER.toml;
 
 pub fn paper() -> Scenario {
     Scenario::from_toml_str(PAPER_TOML, "paper").expect("paper scenario")
