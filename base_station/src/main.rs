@@ -6,7 +6,7 @@ use base_station::planner::Policy;
 use base_station::station::{reports_in_hand, Fault, StationCore, StatusBoard};
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats};
+use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats, BASE_STATION_PROCESS};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, STARTUP_REPEAT};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
@@ -59,7 +59,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         .filter(|g| g.is_finite() && *g > 0.0)
         .and_then(|g| Duration::try_from_secs_f64(g).ok())
         .ok_or_else(|| format!("--robot-lost-grace-s must be a positive number of seconds, got {}", args.robot_lost_grace_s))?;
-    let mut shell = ProcessShell::start(&args.common, "base_station")?;
+    let mut shell = ProcessShell::start(&args.common, BASE_STATION_PROCESS)?;
     let s = shell.scenario.clone();
     let n = s.robot_count();
     let ctx = shell.ctx.clone();
@@ -237,7 +237,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         (last_decided, graph_sent) = (t, Instant::now());
     }
     records.flush()?;
-    let mut stats = ProcessStats { process: "base_station".into(), deadline_misses, ..Default::default() };
+    let mut stats = ProcessStats { process: BASE_STATION_PROCESS.into(), deadline_misses, ..Default::default() };
     for st in [ticks_in.stats(), statuses_in.stats(), reports_in.stats()] {
         stats.absorb(&st);
     }

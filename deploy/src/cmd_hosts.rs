@@ -9,6 +9,7 @@ use crate::cmd_run::{launch_vars, prepare_run_dir, resolve_bin_dir, robot_ids, u
 use crate::hosts::{find_tunnel, tunnel_process_name, HostLayout};
 use crate::outputs::{write_outputs, Summary};
 use crate::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
+use base_station::planner::Policy;
 use ipc_types::runtime::Mode;
 use std::collections::BTreeMap;
 use std::net::IpAddr;
@@ -36,6 +37,9 @@ pub struct HostArgs {
     pub run_dir: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
+    /// The base station's planner (as `resmon run --policy`).
+    #[arg(long, default_value_t = Policy::Exact)]
+    pub policy: Policy,
     /// Directory of the process binaries (and of the tunnel, before PATH); default: this
     /// executable's.
     #[arg(long)]
@@ -69,7 +73,7 @@ pub fn run_host(args: &HostArgs) -> Result<String, RunError> {
         Some(p) => p.canonicalize().map_err(|source| RunError::Io { what: format!("cannot resolve {}", p.display()), source })?,
         None => write_scenario(&run_dir, &scenario)?,
     };
-    let vars = launch_vars(&layout.launch, &scenario_path, &run_dir, &args.prefix, args.mode)?;
+    let vars = launch_vars(&layout.launch, &scenario_path, &run_dir, &args.prefix, args.mode, &args.policy)?;
     let ids = robot_ids(&scenario);
     let specs = layout.launch.expand(&vars, &ids)?;
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
@@ -150,7 +154,7 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     ipc_types::validate_run_prefix(&prefix)?;
     // Everything that can be checked before a namespace exists.
     let ids = robot_ids(&scenario);
-    let specs = layout.launch.expand(&launch_vars(&layout.launch, Path::new("scenario.toml"), Path::new("."), &prefix, args.mode)?, &ids)?;
+    let specs = layout.launch.expand(&launch_vars(&layout.launch, Path::new("scenario.toml"), Path::new("."), &prefix, args.mode, &args.policy)?, &ids)?;
     layout.assign(&specs, &ids)?;
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     find_tunnel(&layout.tunnel.command, &bin_dir).map_err(RunError::Tunnel)?;
@@ -198,6 +202,8 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
             .arg(&run_dir)
             .arg("--mode")
             .arg(args.mode.to_string())
+            .arg("--policy")
+            .arg(args.policy.to_string())
             .arg("--bin-dir")
             .arg(&bin_dir)
             .stdin(Stdio::null())
@@ -299,7 +305,7 @@ mod tests {
     #[test]
     fn a_host_not_in_the_layout_or_an_address_for_one_is_refused_before_anything_starts() {
         let layout = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/hosts-paper.toml");
-        let args = |name: &str, addresses: Vec<(String, IpAddr)>| HostArgs { name: name.into(), layout: layout.clone(), prefix: "p1".into(), scenario: None, run_dir: None, mode: Mode::Lockstep, bin_dir: None, addresses };
+        let args = |name: &str, addresses: Vec<(String, IpAddr)>| HostArgs { name: name.into(), layout: layout.clone(), prefix: "p1".into(), scenario: None, run_dir: None, mode: Mode::Lockstep, policy: Policy::Exact, bin_dir: None, addresses };
         let err = run_host(&args("nosuch", vec![])).expect_err("unknown host").to_string();
         assert!(err.contains("no host `nosuch` in the layout (hosts: base, team-a, team-b)"), "{err}");
         let err = run_host(&args("base", vec![("team-z".into(), "10.0.0.9".parse().expect("ip"))])).expect_err("unknown address host").to_string();

@@ -4,7 +4,8 @@
 use crate::launch::LaunchFile;
 use crate::outputs::{write_outputs, Summary};
 use crate::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
-use ipc_types::records::{data_path, read_jsonl, BaseRecord};
+use ipc_types::records::{data_path, read_jsonl, BaseRecord, WORLD_PROCESS};
+use base_station::planner::Policy;
 use ipc_types::runtime::Mode;
 use std::collections::BTreeMap;
 use std::io::{BufRead, IsTerminal, Write};
@@ -20,6 +21,11 @@ pub struct RunArgs {
     pub scenario: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
+    /// The base station's planner: exact (fewest changed edges, then least J), paper
+    /// (Algorithm 1), misdp:E, greedy[:oho-lost] or random[:S][:oho-lost]. Fills the launch
+    /// file's `{policy}`.
+    #[arg(long, default_value_t = Policy::Exact)]
+    pub policy: Policy,
     /// Output directory (default: runs/<time>-<pid>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -111,8 +117,9 @@ pub fn write_scenario(run_dir: &Path, scenario: &team_model::Scenario) -> Result
 }
 
 /// The placeholders `resmon run` fills in a launch file.
-pub fn launch_vars(launch: &LaunchFile, scenario_path: &Path, run_dir: &Path, prefix: &str, mode: Mode) -> Result<BTreeMap<String, String>, RunError> {
+pub fn launch_vars(launch: &LaunchFile, scenario_path: &Path, run_dir: &Path, prefix: &str, mode: Mode, policy: &Policy) -> Result<BTreeMap<String, String>, RunError> {
     Ok([
+        ("policy", policy.to_string()),
         ("scenario", scenario_path.display().to_string()),
         ("run_dir", run_dir.display().to_string()),
         ("prefix", prefix.to_string()),
@@ -156,7 +163,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
         let _ = ipc_types::cleanup_stale_resources(&config);
     }
 
-    let vars = launch_vars(&launch, &scenario_path, &run_dir, &prefix, args.mode)?;
+    let vars = launch_vars(&launch, &scenario_path, &run_dir, &prefix, args.mode, &args.policy)?;
     let ids = robot_ids(&scenario);
     let specs = launch.expand(&vars, &ids)?;
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
@@ -181,7 +188,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
         if let Some(view) = &mut live {
             view.show(status);
         }
-        signal_received() || status.failed || status.process("world").is_some_and(|p| p.clean_exits > 0 || p.gave_up || p.state == ProcessState::Exited)
+        signal_received() || status.failed || status.process(WORLD_PROCESS).is_some_and(|p| p.clean_exits > 0 || p.gave_up || p.state == ProcessState::Exited)
     });
     // Agents and the base station exit on the world's final tick; give them time to flush.
     handle.wait_until(Some(Duration::from_secs(10)), |status| {
@@ -209,7 +216,7 @@ pub fn run(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
 }
 
 pub fn check_report(report: &SupervisorReport) -> Result<(), RunError> {
-    let world_ok = report.process("world").is_some_and(|p| p.last_exit.as_ref().is_some_and(|e| e.success()));
+    let world_ok = report.process(WORLD_PROCESS).is_some_and(|p| p.last_exit.as_ref().is_some_and(|e| e.success()));
     if report.failed || !world_ok {
         let failed: Vec<String> = report
             .processes

@@ -394,7 +394,7 @@ pub fn find_tunnel(command: &str, bin_dir: &Path) -> std::result::Result<PathBuf
         .iter()
         .map(|dir| dir.join(command))
         .find(|p| p.is_file())
-        .ok_or_else(|| format!("the zenoh link tunnel `{command}` is in neither {} nor PATH; build it with the workspace (`cargo build --release --workspace --bins`)", bin_dir.display()))
+        .ok_or_else(|| format!("the zenoh link tunnel `{command}` is in neither {} nor PATH; build it with `cargo build --release -p tunnel`", bin_dir.display()))
 }
 
 #[cfg(test)]
@@ -424,7 +424,7 @@ robots = [6, 7, 8, 9]
 "#;
 
     fn vars() -> BTreeMap<String, String> {
-        [("scenario", "/s.toml"), ("run_dir", "/run"), ("prefix", "p1"), ("mode", "lockstep"), ("robot_lost_grace_s", "3")].into_iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+        [("scenario", "/s.toml"), ("run_dir", "/run"), ("prefix", "p1"), ("mode", "lockstep"), ("robot_lost_grace_s", "3"), ("policy", "exact")].into_iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
     }
 
     fn ids() -> Vec<u32> {

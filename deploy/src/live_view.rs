@@ -25,6 +25,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{Node, ipc};
+use ipc_types::records::agent_process;
 use ipc_types::runtime::Mode;
 use ipc_types::{
     AgentStatus, DesiredGraph, Inbox, MAX_ROBOTS, Phase, ServiceNames, ValidationContext, Verdict,
@@ -497,13 +498,13 @@ impl LiveState {
 
     /// The supervised process of robot `id` (named `agent-<id>` by the launch files).
     pub fn agent_process(&self, id: usize) -> Option<&ProcessView> {
-        let name = format!("agent-{id}");
+        let name = agent_process(id);
         self.processes.iter().find(|p| p.name == name)
     }
 
     /// Processes that are not one robot's agent.
     pub fn other_processes(&self) -> impl Iterator<Item = &ProcessView> {
-        let agents: Vec<String> = self.robots.iter().map(|r| format!("agent-{}", r.id)).collect();
+        let agents: Vec<String> = self.robots.iter().map(|r| agent_process(r.id)).collect();
         self.processes.iter().filter(move |p| !agents.contains(&p.name))
     }
 }

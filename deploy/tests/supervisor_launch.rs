@@ -24,6 +24,7 @@ fn paper_vars() -> BTreeMap<String, String> {
         ("prefix", "px"),
         ("mode", "live"),
         ("robot_lost_grace_s", "3"),
+        ("policy", "exact"),
     ])
 }
 
@@ -78,7 +79,7 @@ fn the_paper_launch_file_starts_world_recorder_agents_then_base_station() {
     assert_eq!((specs[1].command.as_str(), &specs[1].args[..]), ("recorder", &common.map(String::from)[..]));
     assert_eq!(specs[5].command, "base_station");
     let mut base_args: Vec<&str> = common.to_vec();
-    base_args.extend(["--robot-lost-grace-s", "3"]);
+    base_args.extend(["--policy", "exact", "--robot-lost-grace-s", "3"]);
     assert_eq!(specs[5].args, base_args);
     for (spec, robot) in specs[2..5].iter().zip(1u32..) {
         assert_eq!(spec.command, "robot_agent");

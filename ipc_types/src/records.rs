@@ -235,6 +235,17 @@ fn parse_line<T: DeserializeOwned>(path: &Path, line: &[u8]) -> Result<T, Record
     serde_json::from_slice(line).map_err(|e| RecordError::Parse { path: path.into(), line: 0, message: e.to_string() })
 }
 
+/// The process names of a run: the iceoryx2 node, the supervisor's process, the stats entry and
+/// the record files (`agent-3.jsonl`) all use them.
+pub const WORLD_PROCESS: &str = "world";
+pub const BASE_STATION_PROCESS: &str = "base_station";
+pub const RECORDER_PROCESS: &str = "recorder";
+
+/// The agent process of robot `id` (1-based).
+pub fn agent_process(id: impl std::fmt::Display) -> String {
+    format!("agent-{id}")
+}
+
 /// `RUN_DIR/data/<name>`.
 pub fn data_path(run_dir: &Path, name: &str) -> PathBuf {
     run_dir.join("data").join(name)

@@ -4,7 +4,7 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord};
+use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use process_sim::recorder_gate::RecorderGate;
@@ -31,7 +31,7 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    let mut shell = ProcessShell::start(&args.common, "world")?;
+    let mut shell = ProcessShell::start(&args.common, WORLD_PROCESS)?;
     let s = shell.scenario.clone();
     let n = s.robot_count();
     let everyone = team_model::graph::all_robots(n);
@@ -159,7 +159,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     tick_out.send(&msg)?;
     records.flush()?;
     let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
-    let mut stats = ProcessStats { process: "world".into(), deadline_misses, tick_latency_us, late_ticks, ..Default::default() };
+    let mut stats = ProcessStats { process: WORLD_PROCESS.into(), deadline_misses, tick_latency_us, late_ticks, ..Default::default() };
     for st in [commands.stats(), statuses_stats, graphs.stats(), recorder_progress.stats()] {
         stats.absorb(&st);
     }

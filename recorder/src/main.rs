@@ -6,7 +6,7 @@
 use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
-use ipc_types::records::{ProcessStats, data_path, own_resource_usage};
+use ipc_types::records::{agent_process, data_path, own_resource_usage, ProcessStats, BASE_STATION_PROCESS, RECORDER_PROCESS, WORLD_PROCESS};
 use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, init_logging};
 use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
@@ -180,7 +180,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.queue_capacity == 0 {
         return Err("--queue-capacity must be at least 1".into());
     }
-    let mut shell = ProcessShell::start(&args.common, "recorder")?;
+    let mut shell = ProcessShell::start(&args.common, RECORDER_PROCESS)?;
     let s = shell.scenario.clone();
     let run_dir = shell.run_dir().to_path_buf();
     let path = run_dir.join(RECORDING_FILE);
@@ -245,7 +245,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // The other processes write their counters when they exit, right after the final tick and
     // after their last messages: the final tick's statuses may trail it, so keep receiving until
     // every stats file is in (or the wait ends), then once more.
-    let expected: Vec<String> = ["world".to_string(), "base_station".to_string()].into_iter().chain((1..=s.robot_count()).map(|i| format!("agent-{i}"))).collect();
+    let expected: Vec<String> = [WORLD_PROCESS, BASE_STATION_PROCESS].map(String::from).into_iter().chain((1..=s.robot_count()).map(agent_process)).collect();
     let mut others = BTreeMap::new();
     let stats_deadline = Instant::now() + if terminated { Duration::ZERO } else { Duration::from_secs_f64(args.stats_wait_s) };
     let _ = waiter.wait_until(stats_deadline, || {
@@ -273,7 +273,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         std::thread::sleep(Duration::from_millis(20));
     }
     let (mut writer, write_failures) = writer_thread.join().map_err(|_| "the writer thread panicked")?;
-    let mut stats = ProcessStats { process: "recorder".into(), ..Default::default() };
+    let mut stats = ProcessStats { process: RECORDER_PROCESS.into(), ..Default::default() };
     let mut received = BTreeMap::new();
     for (channel, st) in inboxes.stats() {
         stats.absorb(&st);
@@ -281,7 +281,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     stats.dropped += counts.queue_full + counts.writer_gone + counts.world_gaps.total() + write_failures;
     (stats.cpu_ms, stats.max_rss_kib) = own_resource_usage();
-    others.insert("recorder".into(), serde_json::to_string(&stats)?);
+    others.insert(RECORDER_PROCESS.into(), serde_json::to_string(&stats)?);
     let gaps: BTreeMap<String, u64> = counts.agent_gaps.skipped().iter().map(|((t, robot), n)| (format!("{t}/{robot}"), *n)).collect();
     let own = [
         ("topics", serde_json::to_string(&received)?),

@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, AgentRecord, JsonlWriter, ProcessStats};
+use ipc_types::records::{agent_process, data_path, AgentRecord, JsonlWriter, ProcessStats};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, STARTUP_REPEAT};
 use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, RobotReadings, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use robot_agent::agent::{AgentCore, AgentState, GraphInForce, Rows};
@@ -67,7 +67,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let in_team = |s: &team_model::Scenario| {
         if (1..=s.robot_count()).contains(&robot) { Ok(()) } else { Err(format!("--robot {robot} is not in the scenario's team 1..={}", s.robot_count())) }
     };
-    let mut shell = ProcessShell::start_checked(&args.common, &format!("agent-{robot}"), in_team)?;
+    let mut shell = ProcessShell::start_checked(&args.common, &agent_process(robot), in_team)?;
     let s = shell.scenario.clone();
     let me = args.robot - 1;
     let mut core = AgentCore::new(&s, me)?;
@@ -92,8 +92,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
     // skip the wake-up syscall.
     let waiter = shell.waiter(&waitset, &[&ticks_in, &doorbell])?;
-    let records_path = data_path(shell.run_dir(), &format!("agent-{}.jsonl", args.robot));
-    let state_path = data_path(shell.run_dir(), &format!("agent-{}.state.json", args.robot));
+    let records_path = data_path(shell.run_dir(), &format!("{}.jsonl", agent_process(args.robot)));
+    let state_path = data_path(shell.run_dir(), &format!("{}.state.json", agent_process(args.robot)));
     restore_after_restart(&mut core, &records_path, &state_path);
     let mut saved_state = core.state();
     let mut records = JsonlWriter::append(&records_path)?;
@@ -268,7 +268,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     records.flush()?;
     let loop_cpu_ms = cpu_ms_at_first_tick.map(|at_start| ipc_types::records::own_resource_usage().0 - at_start);
-    let mut stats = ProcessStats { process: format!("agent-{}", args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), loop_cpu_ms, ..Default::default() };
+    let mut stats = ProcessStats { process: agent_process(args.robot), deadline_misses, qp_fallbacks: core.qp_fallbacks(), loop_cpu_ms, ..Default::default() };
     for st in [ticks_in.stats(), shares_in.stats(), doorbell.stats(), graphs_in.stats(), acks_in.stats()] {
         stats.absorb(&st);
     }

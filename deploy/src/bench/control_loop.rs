@@ -19,11 +19,11 @@
 use super::stats::{human_bytes, text_table, Percentiles};
 use super::{sys, BenchError, PrefixGuard};
 use crate::cmd_run::{self, RunArgs};
-use ipc_types::records::{data_path, ProcessStats};
+use ipc_types::records::{agent_process, data_path, ProcessStats, BASE_STATION_PROCESS, WORLD_PROCESS};
 use ipc_types::runtime::{validation_context, Mode};
 use ipc_types::{iceoryx2_file_prefix, Doorbell, Inbox, Outbox, SenderInboxes, SharedMeasurement, WorldTick};
 use nalgebra::{DMatrix, DVector};
-use robot_agent::agent::{AgentCore, Rows, INITIAL_ESTIMATE_STD};
+use robot_agent::agent::{kalman_prior, AgentCore, Rows};
 use robot_agent::controller::{Arena, FcbfController, FcbfParams};
 use robot_agent::estimator::KalmanFilter;
 use std::path::{Path, PathBuf};
@@ -394,6 +394,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
     let args = RunArgs {
         scenario: Some(scenario_path),
         mode,
+        policy: base_station::planner::Policy::Exact,
         out: Some(run_dir.clone()),
         quiet: true,
         launch,
@@ -406,9 +407,9 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
     let sampled = sampler.finish();
     result.map_err(|source| BenchError::Run { robots: n, mode: mode.to_string(), source })?;
 
-    let world = read_stats(&run_dir, "world")?;
-    let base = read_stats(&run_dir, "base_station")?;
-    let agents: Vec<ProcessStats> = (1..=n).map(|i| read_stats(&run_dir, &format!("agent-{i}"))).collect::<Result<_, _>>()?;
+    let world = read_stats(&run_dir, WORLD_PROCESS)?;
+    let base = read_stats(&run_dir, BASE_STATION_PROCESS)?;
+    let agents: Vec<ProcessStats> = (1..=n).map(|i| read_stats(&run_dir, &agent_process(i))).collect::<Result<_, _>>()?;
     let latency = world.tick_latency_us.clone().ok_or_else(|| BenchError::Missing("the world's stats have no tick latency".into()))?;
     // Each agent reports the CPU time of its loop (from its first tick); an agent that never
     // got a tick has none, and then the whole process's time stands in.
@@ -491,7 +492,7 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
     let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
     let dim = s.team.state_dim();
     let q = DMatrix::identity(dim, dim) * s.file.process.process_noise_std.powi(2);
-    let p0 = DMatrix::identity(dim, dim) * INITIAL_ESTIMATE_STD.powi(2);
+    let (_, p0) = kalman_prior(s, 0);
     let meas_std = s.file.process.measurement_noise_std.max(1e-6);
     let mut kf_samples = Vec::with_capacity(iterations * n);
     let mut qp_samples = Vec::with_capacity(iterations * n);
