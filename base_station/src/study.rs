@@ -36,7 +36,7 @@
 //! the study seed, the sequence and the fault index (a fixed seed per sequence would repeat the
 //! same pick index whenever the number of non-edges repeats).
 
-use crate::planner::{plan, PlanError, PlanRequest, PlanStatus, Policy};
+use crate::planner::{plan, BaselineTrigger, PlanError, PlanRequest, PlanStatus, Policy};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,17 +47,24 @@ use team_model::sensors::set_members;
 use team_model::{Graph, SensorSet, TeamModel};
 use thiserror::Error;
 
-/// The policies the studies compare, in the order they are reported.
+/// The policies the studies compare, in the order they are reported. `Greedy` and `Random` act
+/// upon every fault, as the paper's baselines do; the `OhoLost` variants only upon a fault that
+/// breaks team OHO (`BaselineTrigger`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum StudyPolicy {
     Exact,
     Paper,
     Greedy,
     Random,
+    GreedyOhoLost,
+    RandomOhoLost,
 }
 
 impl StudyPolicy {
-    pub const ALL: [StudyPolicy; 4] = [StudyPolicy::Exact, StudyPolicy::Paper, StudyPolicy::Greedy, StudyPolicy::Random];
+    /// The paper's four strategies (Figs. 8 and 9), the default of the studies.
+    pub const PAPER: [StudyPolicy; 4] = [StudyPolicy::Exact, StudyPolicy::Paper, StudyPolicy::Greedy, StudyPolicy::Random];
+    pub const ALL: [StudyPolicy; 6] =
+        [StudyPolicy::Exact, StudyPolicy::Paper, StudyPolicy::Greedy, StudyPolicy::Random, StudyPolicy::GreedyOhoLost, StudyPolicy::RandomOhoLost];
 
     pub fn name(&self) -> &'static str {
         match self {
@@ -65,16 +72,20 @@ impl StudyPolicy {
             StudyPolicy::Paper => "paper",
             StudyPolicy::Greedy => "greedy",
             StudyPolicy::Random => "random",
+            StudyPolicy::GreedyOhoLost => "greedy:oho-lost",
+            StudyPolicy::RandomOhoLost => "random:oho-lost",
         }
     }
 
-    /// The planner policy of one decision; `random_seed` is used by `Random` only.
+    /// The planner policy of one decision; `random_seed` is used by the random baselines only.
     pub fn planner_policy(&self, random_seed: u64) -> Policy {
         match self {
             StudyPolicy::Exact => Policy::Exact,
             StudyPolicy::Paper => Policy::Paper { epsilon: None },
-            StudyPolicy::Greedy => Policy::Greedy,
-            StudyPolicy::Random => Policy::Random { seed: random_seed },
+            StudyPolicy::Greedy => Policy::Greedy { trigger: BaselineTrigger::EveryFault },
+            StudyPolicy::Random => Policy::Random { seed: random_seed, trigger: BaselineTrigger::EveryFault },
+            StudyPolicy::GreedyOhoLost => Policy::Greedy { trigger: BaselineTrigger::OhoLost },
+            StudyPolicy::RandomOhoLost => Policy::Random { seed: random_seed, trigger: BaselineTrigger::OhoLost },
         }
     }
 }
@@ -86,7 +97,7 @@ impl fmt::Display for StudyPolicy {
 }
 
 #[derive(Debug, Error, PartialEq)]
-#[error("unknown study policy `{0}`: expected exact, paper, greedy or random")]
+#[error("unknown study policy `{0}`: expected exact, paper, greedy, random, greedy:oho-lost or random:oho-lost")]
 pub struct StudyPolicyParseError(pub String);
 
 impl FromStr for StudyPolicy {

@@ -2,7 +2,7 @@
 //! instances (N ≤ 7): random block-structured A_e with n = 4–6 and random sensors, and the
 //! paper's process with random Γ. Tolerance: objectives equal to 1e-9 relative.
 
-use base_station::planner::{plan, solve_misdp, PlanRequest, PlanStatus, Policy};
+use base_station::planner::{plan, solve_misdp, BaselineTrigger, PlanRequest, PlanStatus, Policy};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -288,7 +288,7 @@ fn paper_and_exact_are_complete_and_agree_with_the_single_edge_misdp() {
         let collectively = inst.model.collectively_observable(&inst.gamma);
         let req = PlanRequest::new(&inst.model, &inst.gamma, &inst.graph);
         let before_ok = evaluate(&inst.model, &inst.gamma, &inst.graph, inst.alive).is_some();
-        for policy in [Policy::Paper { epsilon: None }, Policy::Exact, Policy::Misdp { budget: 2 }, Policy::Greedy, Policy::Random { seed: 3 }] {
+        for policy in [Policy::Paper { epsilon: None }, Policy::Exact, Policy::Misdp { budget: 2 }, Policy::Greedy { trigger: BaselineTrigger::EveryFault }, Policy::Random { seed: 3, trigger: BaselineTrigger::OhoLost }] {
             let o = plan(&req, &policy).expect("valid request");
             if !collectively {
                 assert_eq!(o.status, PlanStatus::Infeasible, "case {case} {policy}");

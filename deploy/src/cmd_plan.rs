@@ -1,14 +1,15 @@
 //! `resmon plan`: one planning decision, printed as one JSON object.
 //!
-//! `resmon plan INSTANCE.json [--policy P] [--budget E] [--seed S] [--epsilon ε]` plans the JSON
-//! instance (format: `base_station::planner::instance`). `resmon plan --scenario S
+//! `resmon plan INSTANCE.json [--policy P] [--budget E] [--seed S] [--epsilon ε]
+//! [--baseline-trigger T]` plans the JSON instance (format: `base_station::planner::instance`).
+//! `resmon plan --scenario S
 //! --after-failures K [...]` plans failure K of a scenario (S a scenario file, or `paper` for
 //! the embedded one): Γ = resources after the first K failures, the previous graph = what the
 //! `exact` policy produced after failures 1..K−1 (each decision starting from the previous
 //! decision's graph), faulty robot = the robot of failure K.
 
 use base_station::planner::instance::{outcome_json, Instance, InstanceError};
-use base_station::planner::{plan, PlanError, PlanRequest, Policy};
+use base_station::planner::{plan, BaselineTrigger, PlanError, PlanRequest, Policy};
 use std::path::PathBuf;
 use team_model::{Scenario, ScenarioError};
 use thiserror::Error;
@@ -18,7 +19,7 @@ pub struct PlanArgs {
     /// The JSON planning instance.
     #[arg(required_unless_present = "scenario", conflicts_with = "scenario")]
     pub instance: Option<PathBuf>,
-    /// A scenario file, or `paper` for the embedded paper scenario.
+    /// A scenario file, or the name of an embedded scenario (`paper`, `paper-2026-12-12`).
     #[arg(long, requires = "after_failures")]
     pub scenario: Option<String>,
     /// Plan the K-th scheduled failure of the scenario (1-based).
@@ -33,6 +34,9 @@ pub struct PlanArgs {
     /// Seed of the random policy.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// When the greedy and random baselines act: every-fault (the paper's) or oho-lost.
+    #[arg(long, default_value_t = BaselineTrigger::EveryFault)]
+    pub baseline_trigger: BaselineTrigger,
     /// ε of the paper policy's regularised step (default 1e-6 × mean trace of the Θ_k).
     #[arg(long)]
     pub epsilon: Option<f64>,
@@ -62,18 +66,14 @@ pub fn policy_from_args(args: &PlanArgs) -> Result<Policy, PlanCliError> {
         "exact" => Ok(Policy::Exact),
         "paper" => Ok(Policy::Paper { epsilon: args.epsilon }),
         "misdp" => Ok(Policy::Misdp { budget: args.budget }),
-        "greedy" => Ok(Policy::Greedy),
-        "random" => Ok(Policy::Random { seed: args.seed }),
+        "greedy" => Ok(Policy::Greedy { trigger: args.baseline_trigger }),
+        "random" => Ok(Policy::Random { seed: args.seed, trigger: args.baseline_trigger }),
         _ => Err(PlanCliError::Policy(args.policy.clone())),
     }
 }
 
 fn load_scenario(name: &str) -> Result<Scenario, PlanCliError> {
-    if name == "paper" && !std::path::Path::new(name).exists() {
-        Ok(crate::scenarios::load_scenario(None)?)
-    } else {
-        Ok(crate::scenarios::load_scenario(Some(std::path::Path::new(name)))?)
-    }
+    Ok(crate::scenarios::load_scenario(Some(std::path::Path::new(name)))?)
 }
 
 /// Runs the command; returns the JSON text of the decision.
@@ -115,18 +115,30 @@ mod tests {
     use super::*;
 
     fn args(policy: &str, k: usize) -> PlanArgs {
-        PlanArgs { instance: None, scenario: Some("paper".into()), after_failures: Some(k), policy: policy.into(), budget: 1, seed: 0, epsilon: None }
+        PlanArgs { instance: None, scenario: Some("paper".into()), after_failures: Some(k), policy: policy.into(), budget: 1, seed: 0, baseline_trigger: BaselineTrigger::EveryFault, epsilon: None }
     }
 
+    fn plan_json(policy: &str, k: usize) -> serde_json::Value {
+        serde_json::from_str(&run(&args(policy, k)).unwrap()).unwrap()
+    }
+
+    /// The paper's Application section: ξ1 adds (5,8), ξ3 adds (1,3) and (3,9), ξ5 leaves only
+    /// robot 8 without OHO; ξ2, ξ4 and ξ6 are benign. Both the exact planner and Algorithm 1.
     #[test]
-    fn paper_scenario_failure_one_reconfigures_robot_eight() {
-        let out: serde_json::Value = serde_json::from_str(&run(&args("exact", 1)).unwrap()).unwrap();
-        assert_eq!(out["status"], "reconfigured");
-        assert_eq!(out["lost_oho"], serde_json::json!([8]));
-        assert_eq!(out["proved_optimal"], true);
-        assert!(out["added"].as_array().unwrap().iter().all(|e| e.as_array().unwrap().contains(&serde_json::json!(8))));
-        let out: serde_json::Value = serde_json::from_str(&run(&args("exact", 2)).unwrap()).unwrap();
-        assert_eq!(out["status"], "unchanged");
+    fn the_embedded_paper_scenario_gives_the_papers_decisions() {
+        for policy in ["exact", "paper"] {
+            let out = plan_json(policy, 1);
+            assert_eq!(out["status"], "reconfigured", "{policy}");
+            assert_eq!(out["lost_oho"], serde_json::json!([8]), "{policy}");
+            assert_eq!(out["added"], serde_json::json!([[5, 8]]), "{policy}");
+            let out = plan_json(policy, 3);
+            assert_eq!(out["added"], serde_json::json!([[1, 3], [3, 9]]), "{policy}");
+            assert_eq!(plan_json(policy, 5)["lost_oho"], serde_json::json!([8]), "{policy}");
+            for benign in [2, 4, 6] {
+                assert_eq!(plan_json(policy, benign)["status"], "unchanged", "{policy} failure {benign}");
+            }
+        }
+        assert_eq!(plan_json("exact", 1)["proved_optimal"], true);
     }
 
     #[test]

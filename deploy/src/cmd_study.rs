@@ -47,7 +47,9 @@ pub struct CommonArgs {
     /// Scenario file (TOML); the embedded paper scenario when omitted.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// Policies to compare, comma-separated: exact, paper, greedy, random.
+    /// Policies to compare, comma-separated: exact, paper, greedy, random (the baselines act upon
+    /// every fault, as in the paper), greedy:oho-lost, random:oho-lost (only upon a fault that
+    /// breaks team OHO).
     #[arg(long, value_delimiter = ',', default_value = DEFAULT_POLICIES)]
     pub policies: Vec<StudyPolicy>,
     /// No progress lines on stderr.
@@ -200,12 +202,12 @@ fn millis(d: std::time::Duration) -> f64 {
 
 /// Per policy: mean, min and max tolerated, sequences equal to the bound, planning times.
 pub fn summary_table(summaries: &[PolicySummary], bound: Option<CountStats>) -> String {
-    let mut out = format!("{:<8} {:>14} {:>9} {:>5} {:>5} {:>10} {:>12} {:>12}\n", "policy", "mean tolerated", "= bound", "min", "max", "decisions", "ms/decision", "slowest ms");
+    let mut out = format!("{:<15} {:>14} {:>9} {:>5} {:>5} {:>10} {:>12} {:>12}\n", "policy", "mean tolerated", "= bound", "min", "max", "decisions", "ms/decision", "slowest ms");
     for s in summaries {
         let per_decision = if s.decisions == 0 { 0.0 } else { millis(s.planning_time) / s.decisions as f64 };
         let _ = writeln!(
             out,
-            "{:<8} {:>14.2} {:>9} {:>5} {:>5} {:>10} {:>12.3} {:>12.3}",
+            "{:<15} {:>14.2} {:>9} {:>5} {:>5} {:>10} {:>12.3} {:>12.3}",
             s.policy.name(),
             s.tolerated.mean,
             format!("{}/{}", s.equal_to_bound, s.sequences),
@@ -217,7 +219,7 @@ pub fn summary_table(summaries: &[PolicySummary], bound: Option<CountStats>) -> 
         );
     }
     if let Some(b) = bound {
-        let _ = writeln!(out, "{:<8} {:>14.2} {:>9} {:>5} {:>5}", "bound", b.mean, "", b.min, b.max);
+        let _ = writeln!(out, "{:<15} {:>14.2} {:>9} {:>5} {:>5}", "bound", b.mean, "", b.min, b.max);
     }
     out
 }
@@ -226,13 +228,13 @@ pub fn summary_table(summaries: &[PolicySummary], bound: Option<CountStats>) -> 
 pub fn density_table(records: &[DensityRecord], policies: &[StudyPolicy]) -> String {
     let mut out = format!("{:<8} {:>8}", "density", "bound");
     for p in policies {
-        let _ = write!(out, " {:>8}", p.name());
+        let _ = write!(out, " {:>15}", p.name());
     }
     out.push('\n');
     for point in density_points(records, policies) {
         let _ = write!(out, "{:<8} {:>8.2}", format_density(point.density), point.bound.mean);
         for (_, s) in &point.tolerated {
-            let _ = write!(out, " {:>8.2}", s.mean);
+            let _ = write!(out, " {:>15.2}", s.mean);
         }
         out.push('\n');
     }
@@ -274,6 +276,8 @@ fn policy_style(p: StudyPolicy) -> PolicyStyle {
         StudyPolicy::Paper => PolicyStyle { color: RGBColor(0, 150, 70), shape: MarkerShape::Triangle, dashed: true },
         StudyPolicy::Greedy => PolicyStyle { color: RGBColor(210, 40, 40), shape: MarkerShape::Square, dashed: false },
         StudyPolicy::Random => PolicyStyle { color: RGBColor(230, 140, 0), shape: MarkerShape::Cross, dashed: false },
+        StudyPolicy::GreedyOhoLost => PolicyStyle { color: RGBColor(140, 20, 90), shape: MarkerShape::Square, dashed: true },
+        StudyPolicy::RandomOhoLost => PolicyStyle { color: RGBColor(150, 100, 40), shape: MarkerShape::Cross, dashed: true },
     }
 }
 

@@ -1,7 +1,9 @@
-//! The paper's comparison strategies. On each fault that breaks team OHO they add exactly one
-//! edge, even when that does not restore OHO (that is the point of the baselines); when the team
-//! is still OHO they do nothing, like the other policies. They ignore connectivity (a node loss
-//! that only disconnects the team leaves them idle) and infeasibility is reported, as for every
+//! The paper's comparison strategies. Each adds exactly one edge per triggering fault, even when
+//! that does not restore OHO (that is the point of the baselines). With the paper's trigger,
+//! `BaselineTrigger::EveryFault`, every fault report triggers it ("upon occurrence of a fault"),
+//! and a team change (a robot lost or back, no fault named) only when it breaks OHO; with
+//! `OhoLost` only a fault that breaks team OHO does. They ignore connectivity (a node loss that
+//! only disconnects the team leaves them idle) and infeasibility is reported, as for every
 //! policy, when the alive team is not collectively observable.
 //!
 //! - greedy: the faulty robot (the request's `faulty_robot` when alive, otherwise the first robot
@@ -10,7 +12,7 @@
 //! - random: one edge between two distinct non-adjacent alive robots, chosen uniformly among
 //!   all such pairs (listed in ascending order) with a ChaCha8 generator seeded by `seed`.
 
-use super::{Decision, PlanRequest, Prepared};
+use super::{BaselineTrigger, Decision, PlanRequest, Prepared};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::graph::bits;
@@ -22,14 +24,23 @@ fn with_edge(prep: &Prepared, edge: Option<(usize, usize)>) -> Option<Decision> 
     Some(Decision::reconfigured(g, true, 1, 0.0))
 }
 
-pub(crate) fn greedy(req: &PlanRequest, prep: &Prepared) -> Decision {
+/// The robot whose fault triggers the baseline, or `None` when `trigger` says to keep the graph.
+fn triggering_robot(req: &PlanRequest, prep: &Prepared, trigger: BaselineTrigger) -> Option<usize> {
+    let faulty = req.faulty_robot.filter(|&f| prep.is_alive(f));
+    match (trigger, prep.lost.first()) {
+        (_, Some(&first_lost)) => Some(faulty.unwrap_or(first_lost)),
+        (BaselineTrigger::EveryFault, None) => faulty,
+        (BaselineTrigger::OhoLost, None) => None,
+    }
+}
+
+pub(crate) fn greedy(req: &PlanRequest, prep: &Prepared, trigger: BaselineTrigger) -> Decision {
     if !prep.collectively_observable {
         return Decision::infeasible(prep, true, 0, 0.0);
     }
-    let Some(&first_lost) = prep.lost.first() else {
+    let Some(faulty) = triggering_robot(req, prep, trigger) else {
         return Decision::keep(prep, req.previous);
     };
-    let faulty = req.faulty_robot.filter(|&f| prep.is_alive(f)).unwrap_or(first_lost);
     let partner = bits(prep.alive)
         .filter(|&j| j != faulty && !prep.base.has_edge(faulty, j))
         .map(|j| (req.model.one_hop_gramian(&prep.base, req.resources, j).trace(), j))
@@ -40,11 +51,11 @@ pub(crate) fn greedy(req: &PlanRequest, prep: &Prepared) -> Decision {
     with_edge(prep, partner.map(|(_, j)| (faulty.min(j), faulty.max(j)))).unwrap_or_else(|| Decision::keep(prep, req.previous))
 }
 
-pub(crate) fn random(req: &PlanRequest, prep: &Prepared, seed: u64) -> Decision {
+pub(crate) fn random(req: &PlanRequest, prep: &Prepared, seed: u64, trigger: BaselineTrigger) -> Decision {
     if !prep.collectively_observable {
         return Decision::infeasible(prep, true, 0, 0.0);
     }
-    if prep.lost.is_empty() {
+    if triggering_robot(req, prep, trigger).is_none() {
         return Decision::keep(prep, req.previous);
     }
     let pairs = prep.non_edges();

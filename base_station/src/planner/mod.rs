@@ -6,7 +6,8 @@
 //!   robot OHO with a connected graph, then minimum J among those graphs (`exact`).
 //! - `Paper`: Algorithm 1 of the paper, each e = 1 MISDP solved to proven optimality (`paper`).
 //! - `Misdp { budget }`: the paper's MISDP for any e (`misdp::solve_misdp`).
-//! - `Greedy`, `Random`: the paper's comparison strategies, one edge per fault (`baselines`).
+//! - `Greedy`, `Random`: the paper's comparison strategies, one edge per fault (`baselines`);
+//!   `BaselineTrigger` says whether every fault or only one that breaks OHO triggers it.
 //!
 //! Node loss: robots outside `PlanRequest::alive` are dead; their edges are removed (these
 //! forced removals are reported in `removed` but are not counted as edge changes) and every
@@ -74,8 +75,46 @@ pub enum Policy {
     /// `None` = `paper::default_epsilon` (1e-6 × mean trace of the Θ_k).
     Paper { epsilon: Option<f64> },
     Misdp { budget: usize },
-    Greedy,
-    Random { seed: u64 },
+    Greedy { trigger: BaselineTrigger },
+    Random { seed: u64, trigger: BaselineTrigger },
+}
+
+/// When the baselines add their edge. The paper's rule is `EveryFault` ("upon occurrence of a
+/// fault", Comparison with other strategies); `OhoLost` acts only when a fault breaks team OHO.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BaselineTrigger {
+    #[default]
+    EveryFault,
+    OhoLost,
+}
+
+impl BaselineTrigger {
+    pub const ALL: [BaselineTrigger; 2] = [BaselineTrigger::EveryFault, BaselineTrigger::OhoLost];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            BaselineTrigger::EveryFault => "every-fault",
+            BaselineTrigger::OhoLost => "oho-lost",
+        }
+    }
+}
+
+impl fmt::Display for BaselineTrigger {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, Error, PartialEq)]
+#[error("unknown baseline trigger `{0}`: expected every-fault or oho-lost")]
+pub struct BaselineTriggerParseError(pub String);
+
+impl FromStr for BaselineTrigger {
+    type Err = BaselineTriggerParseError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let name = s.trim().to_ascii_lowercase();
+        BaselineTrigger::ALL.into_iter().find(|t| t.name() == name).ok_or_else(|| BaselineTriggerParseError(s.to_string()))
+    }
 }
 
 impl Policy {
@@ -84,33 +123,41 @@ impl Policy {
             Policy::Exact => "exact",
             Policy::Paper { .. } => "paper",
             Policy::Misdp { .. } => "misdp",
-            Policy::Greedy => "greedy",
+            Policy::Greedy { .. } => "greedy",
             Policy::Random { .. } => "random",
         }
     }
 }
 
 #[derive(Debug, Error, PartialEq)]
-#[error("unknown policy `{0}`: expected exact, paper, misdp[:BUDGET], greedy or random[:SEED]")]
+#[error("unknown policy `{0}`: expected exact, paper, misdp[:BUDGET], greedy[:TRIGGER] or random[:SEED][:TRIGGER] (TRIGGER every-fault or oho-lost)")]
 pub struct PolicyParseError(pub String);
 
-/// `exact`, `paper`, `misdp` (budget 1) or `misdp:E`, `greedy`, `random` (seed 0) or `random:S`.
+/// `exact`, `paper`, `misdp` (budget 1) or `misdp:E`, `greedy` or `greedy:oho-lost`, `random`
+/// (seed 0), `random:S`, `random:S:oho-lost` or `random:oho-lost`.
 impl FromStr for Policy {
     type Err = PolicyParseError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let err = || PolicyParseError(s.to_string());
-        let (name, param) = match s.split_once(':') {
-            Some((n, p)) => (n, Some(p)),
-            None => (s, None),
-        };
-        match (name.trim().to_ascii_lowercase().as_str(), param) {
-            ("exact", None) => Ok(Policy::Exact),
-            ("paper", None) => Ok(Policy::Paper { epsilon: None }),
-            ("greedy", None) => Ok(Policy::Greedy),
-            ("misdp", None) => Ok(Policy::Misdp { budget: 1 }),
-            ("misdp", Some(p)) => p.trim().parse().map(|budget| Policy::Misdp { budget }).map_err(|_| err()),
-            ("random", None) => Ok(Policy::Random { seed: 0 }),
-            ("random", Some(p)) => p.trim().parse().map(|seed| Policy::Random { seed }).map_err(|_| err()),
+        let mut parts = s.split(':').map(str::trim);
+        let name = parts.next().unwrap_or_default().to_ascii_lowercase();
+        let params: Vec<&str> = parts.collect();
+        match (name.as_str(), params.as_slice()) {
+            ("exact", []) => Ok(Policy::Exact),
+            ("paper", []) => Ok(Policy::Paper { epsilon: None }),
+            ("greedy", []) => Ok(Policy::Greedy { trigger: BaselineTrigger::default() }),
+            ("greedy", [t]) => t.parse().map(|trigger| Policy::Greedy { trigger }).map_err(|_| err()),
+            ("misdp", []) => Ok(Policy::Misdp { budget: 1 }),
+            ("misdp", [p]) => p.parse().map(|budget| Policy::Misdp { budget }).map_err(|_| err()),
+            ("random", []) => Ok(Policy::Random { seed: 0, trigger: BaselineTrigger::default() }),
+            ("random", [p]) => match p.parse() {
+                Ok(seed) => Ok(Policy::Random { seed, trigger: BaselineTrigger::default() }),
+                Err(_) => p.parse().map(|trigger| Policy::Random { seed: 0, trigger }).map_err(|_| err()),
+            },
+            ("random", [p, t]) => match (p.parse(), t.parse()) {
+                (Ok(seed), Ok(trigger)) => Ok(Policy::Random { seed, trigger }),
+                _ => Err(err()),
+            },
             _ => Err(err()),
         }
     }
@@ -120,7 +167,10 @@ impl fmt::Display for Policy {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Policy::Misdp { budget } => write!(f, "misdp:{budget}"),
-            Policy::Random { seed } => write!(f, "random:{seed}"),
+            Policy::Greedy { trigger: BaselineTrigger::EveryFault } => f.write_str("greedy"),
+            Policy::Greedy { trigger } => write!(f, "greedy:{trigger}"),
+            Policy::Random { seed, trigger: BaselineTrigger::EveryFault } => write!(f, "random:{seed}"),
+            Policy::Random { seed, trigger } => write!(f, "random:{seed}:{trigger}"),
             other => f.write_str(other.name()),
         }
     }
@@ -345,8 +395,8 @@ pub fn plan(req: &PlanRequest, policy: &Policy) -> Result<PlanOutcome, PlanError
         Policy::Exact => exact::decide(req, &prep),
         Policy::Paper { epsilon } => paper::decide(req, &prep, epsilon.unwrap_or_else(|| paper::default_epsilon(req.model))),
         Policy::Misdp { budget } => misdp::decide(req, &prep, *budget),
-        Policy::Greedy => baselines::greedy(req, &prep),
-        Policy::Random { seed } => baselines::random(req, &prep, *seed),
+        Policy::Greedy { trigger } => baselines::greedy(req, &prep, *trigger),
+        Policy::Random { seed, trigger } => baselines::random(req, &prep, *seed, *trigger),
     };
     let solve_time = started.elapsed();
     let (added, removed) = req.previous.difference(&decision.graph);
