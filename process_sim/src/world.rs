@@ -7,12 +7,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use team_model::sensors::{set_members, SensorSet};
+use team_model::scenario::{ROBOTARIUM_MAX_ANGULAR_VELOCITY, ROBOTARIUM_MAX_LINEAR_VELOCITY};
 use team_model::Scenario;
 use thiserror::Error;
 
-/// Robotarium limits: |v| ≤ 0.2 m/s, |ω| ≤ 2·0.2/0.11 ≈ 3.636 rad/s.
-pub const MAX_LINEAR_SPEED: f64 = 0.2;
-pub const MAX_ANGULAR_SPEED: f64 = 2.0 * 0.2 / 0.11;
 /// A body whose last command is older than this many ticks stops, as a real robot's watchdog.
 pub const COMMAND_WATCHDOG_TICKS: u64 = 5;
 
@@ -164,8 +162,8 @@ impl World {
         for i in 0..self.poses.len() {
             let (v, omega) = match self.commands[i] {
                 Some(c) if self.is_commanded(i) => (
-                    c.v.clamp(-MAX_LINEAR_SPEED, MAX_LINEAR_SPEED),
-                    c.omega.clamp(-MAX_ANGULAR_SPEED, MAX_ANGULAR_SPEED),
+                    c.v.clamp(-ROBOTARIUM_MAX_LINEAR_VELOCITY, ROBOTARIUM_MAX_LINEAR_VELOCITY),
+                    c.omega.clamp(-ROBOTARIUM_MAX_ANGULAR_VELOCITY, ROBOTARIUM_MAX_ANGULAR_VELOCITY),
                 ),
                 _ => (0.0, 0.0),
             };
@@ -184,7 +182,7 @@ mod tests {
     use super::*;
 
     fn paper() -> Scenario {
-        Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()
+        team_model::embedded::paper()
     }
 
     fn noiseless() -> Scenario {
@@ -232,10 +230,11 @@ mod tests {
         let r = w.sense();
         assert_eq!(r[6].sensors, 0);
         assert!(r[6].rows.is_empty());
-        // Noiseless rows are exactly r_k e: robot 1 has sensors 1 and 2 (5 rows each).
+        // Noiseless rows are exactly r_k e: robot 4 has sensors 3 and 4 (5 rows each).
         let e = w.state().clone();
-        let expected: Vec<f64> = (s.team.sensor_matrix(0) * &e).iter().chain((s.team.sensor_matrix(1) * &e).iter()).cloned().collect();
-        assert_eq!(r[0].rows, expected);
+        assert_eq!(r[3].sensors, 0b1100);
+        let expected: Vec<f64> = (s.team.sensor_matrix(2) * &e).iter().chain((s.team.sensor_matrix(3) * &e).iter()).cloned().collect();
+        assert_eq!(r[3].rows, expected);
     }
 
     #[test]

@@ -10,6 +10,9 @@ use crate::controller::{
     projection_point, si_to_unicycle, Arena, ControlMode, FcbfController, FcbfParams, UnicycleLimits,
 };
 use crate::estimator::KalmanFilter;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use std::collections::HashMap;
 use nalgebra::{DMatrix, DVector};
 use team_model::graph::{bits, distance};
@@ -22,8 +25,24 @@ use thiserror::Error;
 pub const FAULT_DEBOUNCE_TICKS: u64 = 3;
 /// An unacknowledged fault report is sent again after this many ticks.
 pub const REPORT_RETRY_TICKS: u64 = 10;
-/// Prior standard deviation of the initial estimate (the formation's start is known roughly).
-pub const INITIAL_ESTIMATE_STD: f64 = 0.1;
+
+/// Robot `me`'s Kalman prior (0-based): x̂₀ drawn from N(x₀, σ₀² I) and P₀ = σ₀² I, σ₀ the
+/// scenario's `team.initial_estimate_std`. The draw is fixed by the scenario's seed and the robot
+/// (its own ChaCha stream, apart from the world's stream 0), so a run is reproducible and each
+/// robot starts from its own guess of the swarm.
+pub fn kalman_prior(s: &Scenario, me: usize) -> (DVector<f64>, DMatrix<f64>) {
+    let std = s.file.team.initial_estimate_std;
+    let mut rng = ChaCha8Rng::seed_from_u64(s.file.team.seed);
+    rng.set_stream(1 + me as u64);
+    let x0 = DVector::from_iterator(s.initial_state.len(), s.initial_state.iter().map(|&x| x + std * rng.sample::<f64, _>(StandardNormal)));
+    let n = x0.len();
+    (x0, prior_covariance(std, n))
+}
+
+/// P₀ = σ₀² I, also the covariance a restarted estimator starts from.
+fn prior_covariance(std: f64, n: usize) -> DMatrix<f64> {
+    DMatrix::identity(n, n) * std.powi(2)
+}
 
 #[derive(Debug, Error)]
 pub enum AgentError {
@@ -93,6 +112,8 @@ pub struct TickOutcome {
 
 pub struct AgentCore {
     me: usize,
+    /// σ₀ of the Kalman prior, for a restart.
+    prior_std: f64,
     delta: f64,
     dt: f64,
     meas_std: f64,
@@ -129,14 +150,15 @@ impl AgentCore {
         let (ad, bd) = s.process.discretise(t.time_step)?;
         let n = s.team.state_dim();
         let q = DMatrix::identity(n, n) * p.process_noise_std.powi(2);
-        let p0 = DMatrix::identity(n, n) * INITIAL_ESTIMATE_STD.powi(2);
-        let kf = KalmanFilter::new(ad, bd, q, DVector::from_vec(s.initial_state.clone()), p0)?;
+        let (x0, p0) = kalman_prior(s, me);
+        let kf = KalmanFilter::new(ad, bd, q, x0, p0)?;
         let [x_min, x_max, y_min, y_max] = t.arena;
         let params = FcbfParams { delta: t.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
         let controller = FcbfController::new(params)?;
         let sensor_count = s.team.sensor_count();
         Ok(Self {
             me,
+            prior_std: t.initial_estimate_std,
             delta: t.communication_range,
             dt: t.time_step,
             // A noiseless scenario still needs a positive R for the filter.
@@ -232,7 +254,7 @@ impl AgentCore {
             return false;
         }
         let n = estimate.len();
-        let p0 = DMatrix::identity(n, n) * INITIAL_ESTIMATE_STD.powi(2);
+        let p0 = prior_covariance(self.prior_std, n);
         if self.kf.reset(DVector::from_column_slice(estimate), p0).is_err() {
             return false;
         }
@@ -392,7 +414,26 @@ mod tests {
     use super::*;
 
     fn paper() -> Scenario {
-        Scenario::from_toml_str(include_str!("../../deploy/scenarios/paper.toml"), "paper").unwrap()
+        team_model::embedded::paper()
+    }
+
+    #[test]
+    fn each_robot_starts_from_its_own_draw_of_the_prior_with_the_prior_spread() {
+        let s = paper();
+        let x0 = DVector::from_vec(s.initial_state.clone());
+        let priors: Vec<_> = (0..s.robot_count()).map(|me| kalman_prior(&s, me)).collect();
+        let errors: Vec<f64> = priors.iter().flat_map(|(x, _)| (x - &x0).iter().copied().collect::<Vec<_>>()).collect();
+        // 9 robots × 15 states: the sample spread of N(0, 0.1²) is within ±25 % with near certainty.
+        let spread = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((spread - 0.1).abs() < 0.025, "spread {spread}");
+        assert!(priors[0].0 != priors[1].0, "two robots drew the same prior");
+        assert_eq!(kalman_prior(&s, 3).0, priors[3].0, "the seed and the robot fix the draw");
+        assert_eq!(priors[0].1, DMatrix::identity(x0.len(), x0.len()) * (0.1 * 0.1), "P₀ = σ₀² I");
+        let mut other = s.clone();
+        other.file.team.seed += 1;
+        assert!(kalman_prior(&other, 0).0 != priors[0].0, "another seed, another draw");
+        other.file.team.initial_estimate_std = 0.0;
+        assert_eq!(kalman_prior(&other, 0).0, x0, "σ₀ = 0 starts at the truth");
     }
 
     #[test]
@@ -424,11 +465,11 @@ mod tests {
     #[test]
     fn fuses_only_desired_neighbours_within_range() {
         let s = paper();
-        let a = AgentCore::new(&s, 7).unwrap(); // robot 8: neighbours 1, 7, 9
+        let a = AgentCore::new(&s, 7).unwrap(); // robot 8: neighbours 1, 2, 7
         let mut poses = s.initial_poses();
-        assert_eq!(a.fused_neighbours(&poses), vec![0, 6, 8]);
-        poses[6] = [-1.5, -0.9, 0.0]; // robot 7 drives out of range
-        assert_eq!(a.fused_neighbours(&poses), vec![0, 8]);
+        assert_eq!(a.fused_neighbours(&poses), vec![0, 1, 6]);
+        poses[6] = [1.5, -0.9, 0.0]; // robot 7 drives out of range
+        assert_eq!(a.fused_neighbours(&poses), vec![0, 1]);
     }
 
     #[test]
@@ -436,39 +477,42 @@ mod tests {
         // Independent computation: the sum of each fused robot's Gramian over its sensor set,
         // as eq. (one_hop_obser_gram_cnstrct) builds O_i; the cached value must stay equal.
         let s = paper();
-        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensors 1, 2
+        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensor 1
         let poses = s.initial_poses();
         let robot7 = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 5] };
-        let robot9 = Rows { robot: 8, sensors: 0b11, values: vec![1.0; 10] };
+        let robot2 = Rows { robot: 1, sensors: 1 << 2, values: vec![1.0; 5] };
         let expected = |sets: &[SensorSet]| lambda_min(&sets.iter().fold(DMatrix::zeros(15, 15), |acc, &set| acc + s.team.robot_gramian(set)));
         for t in 0..3 {
-            let own = a.observe_own(t, 0b11, &[0.0; 10]);
-            let got = a.finish_tick(t, &poses, &own, &[robot7.clone(), robot9.clone()]).lambda_min;
-            let want = expected(&[0b11, 1 << 3, 0b11]);
+            let own = a.observe_own(t, 0b1, &[0.0; 5]);
+            let got = a.finish_tick(t, &poses, &own, &[robot7.clone(), robot2.clone()]).lambda_min;
+            let want = expected(&[0b1, 1 << 3, 1 << 2]);
+            assert!(want > 0.0, "robots 2, 7 and 8 together observe the process");
             assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "tick {t}: {got} vs {want}");
         }
-        let own = a.observe_own(3, 0b11, &[0.0; 10]);
+        let own = a.observe_own(3, 0b1, &[0.0; 5]);
         let alone = a.finish_tick(3, &poses, &own, &[]).lambda_min;
-        assert!((alone - expected(&[0b11])).abs() <= 1e-12, "{alone}");
+        assert!((alone - expected(&[0b1])).abs() <= 1e-12, "{alone}");
     }
 
     #[test]
     fn effective_oho_follows_what_was_fused() {
         let s = paper();
-        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensors 1, 2
+        let mut a = AgentCore::new(&s, 7).unwrap(); // robot 8 has sensor 1
         let poses = s.initial_poses();
-        let own = a.observe_own(0, 0b11, &[0.0; 10]);
+        let own = a.observe_own(0, 0b1, &[0.0; 5]);
         let alone = a.finish_tick(0, &poses, &own, &[]);
-        assert!(!alone.oho, "sensors 1 and 2 alone do not observe heights");
+        assert!(!alone.oho, "sensor 1 alone does not observe heights");
         let robot7 = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 5] };
-        let own = a.observe_own(1, 0b11, &[0.0; 10]);
-        let with7 = a.finish_tick(1, &poses, &own, &[robot7]);
-        assert!(with7.oho && with7.lambda_min > 0.0);
-        assert_eq!(with7.neighbours_heard, 1 << 6);
-        // Malformed rows (wrong length) are not fused.
+        let robot2 = Rows { robot: 1, sensors: 1 << 2, values: vec![1.0; 5] };
+        let own = a.observe_own(1, 0b1, &[0.0; 5]);
+        let both = a.finish_tick(1, &poses, &own, &[robot7, robot2.clone()]);
+        assert!(both.oho && both.lambda_min > 0.0);
+        assert_eq!(both.neighbours_heard, (1 << 6) | (1 << 1));
+        // Malformed rows (wrong length) are not fused: sensors 1 and 3 (robots 8, 2) are not enough,
+        // as after the paper's failure 1.
         let bad = Rows { robot: 6, sensors: 1 << 3, values: vec![1.0; 4] };
-        let own = a.observe_own(2, 0b11, &[0.0; 10]);
-        assert!(!a.finish_tick(2, &poses, &own, &[bad]).oho);
+        let own = a.observe_own(2, 0b1, &[0.0; 5]);
+        assert!(!a.finish_tick(2, &poses, &own, &[bad, robot2]).oho);
     }
 
     #[test]
@@ -495,11 +539,11 @@ mod tests {
     #[test]
     fn the_base_stations_resources_tell_a_restarted_agent_its_failed_sensors() {
         let s = paper();
-        let mut a = AgentCore::new(&s, 0).unwrap(); // robot 1: sensors 1, 2
+        let mut a = AgentCore::new(&s, 2).unwrap(); // robot 3: sensors 2, 3, 5
         let mut resources = s.initial_resources.clone();
-        resources[0] = 0b10;
+        resources[2] = 0b10100; // sensor 2 failed
         a.adopt_graph(GraphInForce { epoch: 5, graph: s.initial_graph.clone(), resources, alive: all_robots(9) });
-        assert_eq!(a.believed_healthy(), 0b10);
+        assert_eq!(a.believed_healthy(), 0b10100);
     }
 
     #[test]

@@ -14,10 +14,7 @@ use std::f64::consts::PI;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 
-/// Robotarium linear speed limit (m/s).
-pub const ROBOTARIUM_MAX_LINEAR_VELOCITY: f64 = 0.2;
-/// Robotarium angular speed limit 2 v_max / wheel base (0.11 m) ≈ 3.64 rad/s.
-pub const ROBOTARIUM_MAX_ANGULAR_VELOCITY: f64 = 2.0 * ROBOTARIUM_MAX_LINEAR_VELOCITY / 0.11;
+pub use team_model::scenario::{ROBOTARIUM_MAX_ANGULAR_VELOCITY, ROBOTARIUM_MAX_LINEAR_VELOCITY};
 
 /// Weight of the Robotarium wall barrier relative to the inter-robot barrier gain
 /// (`b = 0.4 κ (bound − D_s/2 − x)³` in `create_single_integrator_barrier_certificate_with_boundary`).
@@ -252,7 +249,9 @@ pub fn projection_point(pose: [f64; 3], d: f64) -> [f64; 2] {
 }
 
 /// Maps a projection-point velocity to unicycle `(v, ω)`:
-/// v = cos θ u_x + sin θ u_y, ω = (−sin θ u_x + cos θ u_y)/d, each clipped to its limit.
+/// v = cos θ u_x + sin θ u_y, ω = (−sin θ u_x + cos θ u_y)/d, both scaled by one factor when
+/// either exceeds its limit, so the projection point still moves along u (clipping each alone
+/// would turn the command, and the barrier rows hold only for commands along u).
 pub fn si_to_unicycle(
     u: [f64; 2],
     heading: f64,
@@ -273,10 +272,10 @@ pub fn si_to_unicycle(
     let (sin, cos) = heading.sin_cos();
     let v = cos * u[0] + sin * u[1];
     let omega = (-sin * u[0] + cos * u[1]) / d;
-    Ok((
-        v.clamp(-limits.max_linear_velocity, limits.max_linear_velocity),
-        omega.clamp(-limits.max_angular_velocity, limits.max_angular_velocity),
-    ))
+    let (v_max, omega_max) = (limits.max_linear_velocity, limits.max_angular_velocity);
+    let scale = (v.abs() / v_max).max(omega.abs() / omega_max).max(1.0);
+    // The clamp only removes the division's rounding on the binding component.
+    Ok(((v / scale).clamp(-v_max, v_max), (omega / scale).clamp(-omega_max, omega_max)))
 }
 
 fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -19,6 +19,10 @@ pub const MAX_STATE_DIM: usize = 64;
 pub const MAX_ROWS_PER_ROBOT: usize = 64;
 /// The Robotarium arena [x_min, x_max, y_min, y_max] in metres.
 pub const ROBOTARIUM_ARENA: [f64; 4] = [-1.6, 1.6, -1.0, 1.0];
+/// Robotarium linear speed limit (m/s): the controller's bound and the simulated bodies' clamp.
+pub const ROBOTARIUM_MAX_LINEAR_VELOCITY: f64 = 0.2;
+/// Robotarium angular speed limit 2 v_max / wheel base (0.11 m) ≈ 3.64 rad/s.
+pub const ROBOTARIUM_MAX_ANGULAR_VELOCITY: f64 = 2.0 * ROBOTARIUM_MAX_LINEAR_VELOCITY / 0.11;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -82,6 +86,10 @@ pub struct TeamSpec {
     pub arena: [f64; 4],
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// σ₀ of every robot's Kalman prior: x̂₀ ~ N(x₀, σ₀² I) drawn from the seed and the robot id,
+    /// P₀ = σ₀² I.
+    #[serde(default = "default_initial_estimate_std")]
+    pub initial_estimate_std: f64,
     /// 1-based edges; default: the Δ-disk graph of the initial poses.
     pub initial_edges: Option<Vec<[usize; 2]>>,
 }
@@ -113,6 +121,7 @@ fn default_measurement_noise() -> f64 { 0.05 }
 fn default_time_step() -> f64 { 0.033 }
 fn default_arena() -> [f64; 4] { ROBOTARIUM_ARENA }
 fn default_seed() -> u64 { 1 }
+fn default_initial_estimate_std() -> f64 { 0.1 }
 
 /// One problem in a scenario, naming the field it is about.
 #[derive(Debug, Clone, PartialEq)]
@@ -141,7 +150,7 @@ impl fmt::Display for ScenarioError {
 impl std::error::Error for ScenarioError {}
 
 impl ScenarioError {
-    fn single(origin: &str, field: &str, message: impl Into<String>) -> Self {
+    pub fn single(origin: &str, field: &str, message: impl Into<String>) -> Self {
         Self { origin: origin.into(), problems: vec![Problem { field: field.into(), message: message.into() }] }
     }
 }
@@ -325,6 +334,7 @@ impl Validator {
         self.positive("team.gramian_horizon", t.gramian_horizon);
         self.positive("team.time_step", t.time_step);
         self.positive("team.communication_range", t.communication_range);
+        self.non_negative("team.initial_estimate_std", t.initial_estimate_std);
         if t.ticks == 0 {
             self.problem("team.ticks", "must be at least 1");
         }
@@ -563,7 +573,7 @@ impl Validator {
 mod tests {
     use super::*;
 
-    const PAPER: &str = include_str!("../../deploy/scenarios/paper.toml");
+    const PAPER: &str = crate::embedded::PAPER.toml;
 
     fn with(edit: impl Fn(&mut ScenarioFile)) -> Result<Scenario, ScenarioError> {
         let mut f: ScenarioFile = toml::from_str(PAPER).unwrap();
@@ -581,15 +591,19 @@ mod tests {
         assert_eq!(s.robot_count(), 9);
         assert_eq!(s.team.state_dim(), 15);
         assert_eq!(s.team.sensor_count(), 5);
-        assert_eq!(s.initial_graph.edge_count(), 19);
+        assert_eq!(s.initial_graph.edge_count(), 16);
         assert_eq!(s.failures(), vec![(150, 6, 3), (300, 8, 0), (450, 1, 2), (600, 0, 0), (750, 4, 4), (900, 3, 3)]);
         assert!(s.team.team_oho(&s.initial_graph, &s.initial_resources));
         // The listed edges are exactly the Δ-disk graph of the initial poses.
         let pos: Vec<[f64; 2]> = s.initial_poses().iter().map(|p| [p[0], p[1]]).collect();
         assert_eq!(Graph::disk(&pos, 0.8).unwrap(), s.initial_graph);
-        // The narrative of failure ξ1: robot 7 keeps OHO, robot 8 loses it.
+        // The paper's narrative: at ξ1 robot 7 keeps OHO and robot 8 loses it; ξ2 is benign.
         let g1 = s.resources_after_failures(1);
         assert_eq!(s.team.robots_without_oho(&s.initial_graph, &g1), vec![7]);
+        assert_eq!(s.team.robots_without_oho(&s.initial_graph, &s.resources_after_failures(2)), vec![7]);
+        for k in 1..=6 {
+            assert!(s.team.collectively_observable(&s.resources_after_failures(k)), "failure {k}");
+        }
     }
 
     #[test]
@@ -612,7 +626,7 @@ mod tests {
         let fs = fields(&e);
         assert!(fs.contains(&"failure[1].robot"), "{e}");
         assert!(fs.contains(&"failure[2].sensor"), "{e}");
-        assert!(fs.contains(&"team.initial_edges[20]"), "{e}");
+        assert!(fs.contains(&"team.initial_edges[17]"), "{e}");
         assert!(fs.contains(&"robot[3].sensors"), "{e}");
         assert!(fs.contains(&"team.time_step"), "{e}");
         assert!(e.to_string().contains("unknown robot 12"));

@@ -72,6 +72,11 @@ fn paper_experiment_in_lockstep() {
     let verdicts: Vec<&str> = faults.iter().map(|f| f["verdict"].as_str().unwrap()).collect();
     assert_eq!(verdicts, ["reconfigured", "benign", "reconfigured", "benign", "reconfigured", "benign"]);
     assert_eq!(faults[0]["lost_oho"], serde_json::json!([8]));
+    // The decisions the paper reports (Application section): (5,8) at ξ1, (1,3) and (3,9) at ξ3,
+    // and ξ5 takes OHO from robot 8 only.
+    assert_eq!(faults[0]["added"], serde_json::json!([[5, 8]]));
+    assert_eq!(faults[2]["added"], serde_json::json!([[1, 3], [3, 9]]));
+    assert_eq!(faults[4]["lost_oho"], serde_json::json!([8]));
 
     // Every robot OHO at the end, and accurate while OHO.
     let (header, rows) = common::read_timeseries(&a);
@@ -87,6 +92,14 @@ fn paper_experiment_in_lockstep() {
         }
         assert!(r[3].parse::<f64>().unwrap() > 0.0, "OHO ⇒ λ_min(O_i) > 0");
     }
+    // Every filter starts from its own draw of the prior N(x₀, σ₀² I) and converges: the error
+    // at tick 0 is well above its level before the first fault.
+    let mean_abs_error = |ticks: std::ops::Range<u64>| {
+        let errs: Vec<f64> = rows.iter().filter(|r| ticks.contains(&r[0].parse::<u64>().unwrap())).flat_map(|r| r[4..7].iter().map(|e| e.parse::<f64>().unwrap().abs())).collect();
+        errs.iter().sum::<f64>() / errs.len() as f64
+    };
+    let (first, settled) = (mean_abs_error(0..1), mean_abs_error(100..150));
+    assert!(first > 2.0 * settled, "tick 0 error {first} vs ticks 100..150 {settled}: the filter did not start from a prior");
     for r in sa["robots"].as_array().unwrap() {
         assert!(r["mean_error_before_first_fault"].as_f64().unwrap() < 0.05, "{r}");
         assert!(r["mean_error_after_last_assembly"].as_f64().unwrap() < 0.05, "{r}");

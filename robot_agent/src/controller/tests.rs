@@ -603,11 +603,40 @@ fn si_to_unicycle_matches_the_formulas_and_limits() {
     let back = [v * h[0] - d * w * h[1], v * h[1] + d * w * h[0]];
     assert!((back[0] - u[0]).abs() < 1e-15 && (back[1] - u[1]).abs() < 1e-15);
 
-    // Clipping: forward 0.5 m/s, sideways 0.5 m/s → ω = 10 rad/s.
+    // Limits: forward 0.5 m/s, sideways 0.5 m/s → ω = 10 rad/s.
     let (v, w) = si_to_unicycle([0.5, 0.0], 0.0, d, limits).unwrap();
     assert_eq!((v, w), (0.2, 0.0));
     let (v, w) = si_to_unicycle([0.0, -0.5], 0.0, d, limits).unwrap();
     assert_eq!((v, w), (0.0, -limits.max_angular_velocity));
+}
+
+/// The projection-point velocity a unicycle command (v, ω) produces at `heading`.
+fn projection_velocity(v: f64, w: f64, heading: f64, d: f64) -> [f64; 2] {
+    let h = [heading.cos(), heading.sin()];
+    [v * h[0] - d * w * h[1], v * h[1] + d * w * h[0]]
+}
+
+#[test]
+fn si_to_unicycle_keeps_the_direction_of_u_when_a_limit_binds() {
+    let limits = UnicycleLimits::default();
+    let d = 0.05;
+    // |u| = 0.2 asks for ω = 4 rad/s > 3.64 (sideways), v = 0.2 (forward), and both at once.
+    for (u, heading) in [([0.0, 0.2], 0.0), ([0.6, 0.0], 0.0), ([0.3, 0.3], 0.4), ([-0.15, 0.19], -2.0), ([0.19, -0.06], 1.1)] {
+        let (v, w) = si_to_unicycle(u, heading, d, limits).unwrap();
+        assert!(v.abs() <= limits.max_linear_velocity + 1e-15 && w.abs() <= limits.max_angular_velocity + 1e-12, "{u:?}: ({v}, {w})");
+        let got = projection_velocity(v, w, heading, d);
+        let cross = got[0] * u[1] - got[1] * u[0];
+        let dot = got[0] * u[0] + got[1] * u[1];
+        // Parallel (tolerance relative to |u|², rounding only) and in the same sense.
+        assert!(cross.abs() < 1e-12 * (u[0] * u[0] + u[1] * u[1]) && dot > 0.0, "{u:?} at {heading}: {got:?}");
+        // The binding limit is reached exactly: no more slowdown than needed.
+        let at_limit = (v.abs() - limits.max_linear_velocity).abs() < 1e-12 || (w.abs() - limits.max_angular_velocity).abs() < 1e-9;
+        assert!(at_limit, "{u:?}: ({v}, {w}) is below both limits");
+    }
+    // Clipping v and ω separately would have turned u = (0.3, 0.3) at θ = 0: v = 0.2, ω = 3.64
+    // moves the point along (0.2, 0.18), not along (1, 1).
+    let (v, w) = si_to_unicycle([0.3, 0.3], 0.0, d, limits).unwrap();
+    assert!((v - w * d).abs() < 1e-12, "({v}, {w})");
 
     assert!(si_to_unicycle([f64::NAN, 0.0], 0.0, d, limits).is_err());
     assert!(si_to_unicycle([0.0, 0.0], f64::INFINITY, d, limits).is_err());
