@@ -18,7 +18,7 @@ pub fn bin_dir() -> PathBuf {
 /// Path of a workspace binary, with a clear message when it was not built.
 pub fn binary(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(p.exists(), "{} is missing: build the workspace's binaries first (`cargo build --workspace --bins`, which scripts/test.sh does)", p.display());
+    assert!(p.exists(), "{} is missing: build the workspace's binaries first (`cargo build --release --workspace --bins`, which scripts/test.sh does)", p.display());
     p
 }
 
