@@ -149,24 +149,15 @@ fn carry_out(agent: &mut AgentProtocol, out: &mut Outlets) -> Result<(), Box<dyn
         match o {
             Output::Share { to } => {
                 out.cpu_ms_at_first_tick.get_or_insert_with(|| ipc_types::records::own_resource_usage().0);
-                out.share.send_to(agent.share(), to)?;
+                out.share.send_to(agent.share(), to).map(drop)?
             }
             Output::ShareAgain { to } => {
                 let _ = out.share.send_to(agent.share(), to);
             }
-            Output::Status => {
-                out.status.send(agent.status())?;
-            }
-            Output::Report(r) => {
-                out.report.send(&r)?;
-            }
-            Output::Record(r) => {
-                out.records.write(&r)?;
-                out.records.flush()?;
-            }
-            Output::Command(c) => {
-                out.command.send(&c)?;
-            }
+            Output::Status => out.status.send(agent.status()).map(drop)?,
+            Output::Report(r) => out.report.send(&r).map(drop)?,
+            Output::Record(r) => out.records.write(&r).and_then(|_| out.records.flush())?,
+            Output::Command(c) => out.command.send(&c).map(drop)?,
             Output::SaveState(st) => save_state(&out.state_path, &st),
         }
     }
