@@ -84,7 +84,8 @@ pub struct Saved {
 /// What [`restore`] took of a [`Saved`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Restored {
-    /// The saved state was taken (`Some(false)`: it belongs to another robot).
+    /// Whether the saved state was taken (refused if it belongs to another robot); `None`: none
+    /// was saved.
     pub state: Option<bool>,
     /// The estimator restarts from the estimate recorded at this tick.
     pub estimate_of: Option<u64>,
@@ -95,7 +96,7 @@ pub struct Restored {
 pub fn restore(core: &mut AgentCore, saved: &Saved) -> Restored {
     Restored {
         state: saved.state.as_ref().map(|st| core.restore(st)),
-        estimate_of: saved.last_record.as_ref().filter(|last| core.restore_estimate(last.tick, &last.estimate)).map(|last| last.tick),
+        estimate_of: saved.last_record.as_ref().and_then(|last| core.restore_estimate(last.tick, &last.estimate).then_some(last.tick)),
     }
 }
 
@@ -386,7 +387,9 @@ impl AgentProtocol {
 
     /// Fuses what arrived of the tick begun, and outputs its reports, record, command and status.
     fn end_tick(&mut self, now: Instant, deadline_passed: bool) -> Result<(), InvalidMessage> {
-        let Phase::Shares { tick: t, poses, own, expected, .. } = std::mem::replace(&mut self.phase, Phase::Tick { until: now + IDLE_WAIT }) else {
+        let phase = std::mem::replace(&mut self.phase, Phase::Tick { until: now + IDLE_WAIT });
+        let Phase::Shares { tick: t, poses, own, expected, .. } = phase else {
+            self.phase = phase;
             return Ok(());
         };
         let mut this_tick = self.shared.remove(&t).unwrap_or_default();
