@@ -30,11 +30,11 @@ pub const MAX_ROWS_PER_ROBOT: usize = 64;
 pub const PROTOCOL_VERSION: u32 = 1;
 
 pub use messages::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RecorderProgress, RobotReadings,
+    AgentStatus, BaseDecision, DecisionKind, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RecorderProgress, RobotReadings,
     SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WORLD_TICK_FLAGS, WORLD_TICK_GRAPH_SEEN, WorldTick, WorldTruth, graph_covers_tick,
 };
 pub use services::{
-    Channel, ConfigError, EventQos, FAULT_REPORT_HISTORY, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,
+    Channel, ConfigError, DECISION_HISTORY, EventQos, FAULT_REPORT_HISTORY, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,
     QosProfile, RECORDER_LAG_TICKS, ServiceNames, bridged_backlog, bridged_event_qos, bridged_pubsub_qos, event_qos, iceoryx2_bridge_config,
     iceoryx2_config, iceoryx2_file_prefix, pubsub_qos,
     validate_run_prefix,

@@ -4,7 +4,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::validate::InvalidMessage;
+use crate::records::BaseRecord;
+use crate::validate::{InvalidMessage, Validate, ValidationContext};
 use crate::{MAX_ROBOTS, MAX_ROWS_PER_ROBOT, MAX_STATE};
 
 /// Sensor readings of one robot in one tick: the rows of every sensor that produced data,
@@ -324,10 +325,9 @@ pub enum Phase {
     Assembling = 2,
 }
 
-/// Outcome of the last fault handled by the base station (carried as `u32`).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
-)]
+/// Outcome of a fault the base station decided (carried as `u32`). Spelled by
+/// [`Verdict::name`] in every file resmon writes (`base.jsonl`, `summary.json`, recordings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[repr(u32)]
 pub enum Verdict {
     /// No fault handled yet.
@@ -339,6 +339,48 @@ pub enum Verdict {
     Reconfigured = 2,
     /// No feasible graph exists.
     Catastrophic = 3,
+}
+
+impl Verdict {
+    /// Every verdict, in wire order.
+    pub const ALL: [Verdict; 4] = [Verdict::None, Verdict::Benign, Verdict::Reconfigured, Verdict::Catastrophic];
+
+    /// The verdict's name in files and on screen.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Verdict::None => "none",
+            Verdict::Benign => "benign",
+            Verdict::Reconfigured => "reconfigured",
+            Verdict::Catastrophic => "catastrophic",
+        }
+    }
+
+    /// The verdict called `name` ([`Verdict::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == name)
+    }
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl serde::Serialize for Verdict {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Verdict {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Verdict::from_name(&name).ok_or_else(|| {
+            let known: Vec<&str> = Verdict::ALL.iter().map(|v| v.name()).collect();
+            serde::de::Error::custom(format!("unknown verdict {name:?}: expected one of {}", known.join(", ")))
+        })
+    }
 }
 
 /// A `u32` that is not a value of the enum named `kind`.
@@ -369,6 +411,7 @@ macro_rules! u32_enum {
 }
 
 u32_enum!(Phase, "Phase", [Monitoring, Planning, Assembling]);
+u32_enum!(DecisionKind, "DecisionKind", [Fault, TeamChanged, Assembled]);
 u32_enum!(
     Verdict,
     "Verdict",
@@ -460,6 +503,240 @@ impl Default for DesiredGraph {
     fn default() -> Self {
         Self::zeroed()
     }
+}
+
+/// What a [`BaseDecision`] is about (carried as `u32`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum DecisionKind {
+    /// A fault accepted and decided.
+    Fault = 0,
+    /// Robots were declared lost or came back, and the team was re-planned.
+    TeamChanged = 1,
+    /// The desired graph of an epoch is realised by the robots' poses.
+    Assembled = 2,
+}
+
+impl DecisionKind {
+    /// The kind's name, the `kind` tag of its `base.jsonl` record.
+    pub const fn name(self) -> &'static str {
+        match self {
+            DecisionKind::Fault => "fault",
+            DecisionKind::TeamChanged => "team_changed",
+            DecisionKind::Assembled => "assembled",
+        }
+    }
+}
+
+/// One base-station decision: the content of one `base.jsonl` record, sent when the record is
+/// written (base -> recorder, tools). The fields a kind does not use are zero.
+/// [`BaseDecision::from_record`] and [`BaseDecision::record`] convert from and to the record
+/// exactly.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("resmon::v1::BaseDecision")]
+pub struct BaseDecision {
+    /// Position of the record in `base.jsonl` (0-based). A restarted station sends its records
+    /// again (the last one its predecessor wrote may not have gone out): readers keep one per
+    /// `seq`.
+    pub seq: u64,
+    /// [`DecisionKind`] as `u32`.
+    pub kind: u32,
+    /// Number of robots in the run.
+    pub robot_count: u32,
+    /// Fault, team change: the epoch the decision starts. Assembly: the epoch assembled.
+    pub epoch: u64,
+    /// Fault: tick at which the fault was detected.
+    pub detected_tick: u64,
+    /// Fault, team change: tick at which the decision was taken.
+    pub decided_tick: u64,
+    /// Assembly: tick whose poses realise the desired graph of `epoch`.
+    pub assembled_tick: u64,
+    /// Fault: the faulty robot (0-based).
+    pub robot: u32,
+    /// Fault: the faulty sensor (0-based).
+    pub sensor: u32,
+    /// Fault: [`Verdict`] as `u32` (never [`Verdict::None`]); other kinds: `Verdict::None`.
+    pub verdict: u32,
+    /// Fault: 1 if `objective` holds the planner's objective of the decided team, else 0.
+    pub has_objective: u8,
+    /// Fault: the planner's objective (mean trace of the inverse one-hop Gramians).
+    pub objective: f64,
+    /// Fault: wall-clock planning time, milliseconds.
+    pub decision_ms: f64,
+    /// Fault: bit i set = robot i is not one-hop observable after the fault.
+    pub lost_oho: u128,
+    /// Team change: robots declared lost.
+    pub lost: u128,
+    /// Team change: robots back.
+    pub rejoined: u128,
+    /// Team change: the robots in the team after it.
+    pub alive: u128,
+    /// Fault, team change: edges added to the desired graph, as neighbour bitsets (symmetric,
+    /// zero diagonal, like [`DesiredGraph::adjacency`]).
+    pub added: [u128; MAX_ROBOTS],
+    /// Fault, team change: edges removed, as `added`.
+    pub removed: [u128; MAX_ROBOTS],
+}
+
+impl BaseDecision {
+    /// All zero: a fault of robot 0 without verdict, which is invalid.
+    pub const fn zeroed() -> Self {
+        Self {
+            seq: 0,
+            kind: DecisionKind::Fault as u32,
+            robot_count: 0,
+            epoch: 0,
+            detected_tick: 0,
+            decided_tick: 0,
+            assembled_tick: 0,
+            robot: 0,
+            sensor: 0,
+            verdict: Verdict::None as u32,
+            has_objective: 0,
+            objective: 0.0,
+            decision_ms: 0.0,
+            lost_oho: 0,
+            lost: 0,
+            rejoined: 0,
+            alive: 0,
+            added: [0; MAX_ROBOTS],
+            removed: [0; MAX_ROBOTS],
+        }
+    }
+
+    /// Decoded kind.
+    pub fn kind(&self) -> Result<DecisionKind, InvalidEnumValue> {
+        DecisionKind::try_from(self.kind)
+    }
+
+    /// The message of `record`, the `seq`-th record of `base.jsonl`, in the run `ctx`. Fails on
+    /// a record no message can carry exactly: an id outside the run, robots or edges not in
+    /// ascending order (the station writes them sorted), a non-finite time.
+    pub fn from_record(seq: u64, record: &BaseRecord, ctx: &ValidationContext) -> Result<Self, InvalidMessage> {
+        let n = ctx.robot_count();
+        let mut m = Self::zeroed();
+        m.seq = seq;
+        m.robot_count = n;
+        match record {
+            BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, decided_tick, objective } => {
+                m.kind = DecisionKind::Fault.into();
+                m.epoch = *epoch;
+                m.detected_tick = *tick;
+                m.decided_tick = *decided_tick;
+                m.robot = index_of_id("robot", *robot, n)?;
+                m.sensor = index_of_id("sensor", *sensor, ctx.sensor_count())?;
+                m.verdict = (*verdict).into();
+                // As base.jsonl holds it: JSON has no non-finite numbers, serde_json writes null.
+                if let Some(j) = objective.filter(|j| j.is_finite()) {
+                    (m.has_objective, m.objective) = (1, j);
+                }
+                m.decision_ms = *decision_ms;
+                m.lost_oho = robot_mask("lost_oho", lost_oho, n)?;
+                m.added = edge_rows("added", added, n)?;
+                m.removed = edge_rows("removed", removed, n)?;
+            }
+            BaseRecord::TeamChanged { tick, lost, rejoined, added, removed, epoch, alive } => {
+                m.kind = DecisionKind::TeamChanged.into();
+                m.epoch = *epoch;
+                m.decided_tick = *tick;
+                m.lost = robot_mask("lost", lost, n)?;
+                m.rejoined = robot_mask("rejoined", rejoined, n)?;
+                m.alive = robot_mask("alive", alive, n)?;
+                m.added = edge_rows("added", added, n)?;
+                m.removed = edge_rows("removed", removed, n)?;
+            }
+            BaseRecord::Assembled { epoch, tick } => {
+                m.kind = DecisionKind::Assembled.into();
+                m.epoch = *epoch;
+                m.assembled_tick = *tick;
+            }
+        }
+        m.validate(ctx)?;
+        Ok(m)
+    }
+
+    /// The `base.jsonl` record this message carries, if it is valid in the run `ctx`.
+    pub fn record(&self, ctx: &ValidationContext) -> Result<BaseRecord, InvalidMessage> {
+        self.validate(ctx)?;
+        let n = self.robot_count as usize;
+        let ids = |mask: u128| (0..n).filter(|&i| mask >> i & 1 == 1).map(|i| i + 1).collect::<Vec<_>>();
+        let edges = |rows: &[u128; MAX_ROBOTS]| {
+            (0..n).flat_map(|i| (i + 1..n).filter(move |&j| rows[i] >> j & 1 == 1).map(move |j| [i + 1, j + 1])).collect::<Vec<_>>()
+        };
+        // Validated: the kind and the verdict are known values.
+        let kind = self.kind().map_err(|e| InvalidMessage::InvalidEnum { field: "kind".into(), kind: e.kind, value: e.value })?;
+        Ok(match kind {
+            DecisionKind::Fault => BaseRecord::Fault {
+                tick: self.detected_tick,
+                robot: self.robot as usize + 1,
+                sensor: self.sensor as usize + 1,
+                verdict: Verdict::try_from(self.verdict).map_err(|e| InvalidMessage::InvalidEnum { field: "verdict".into(), kind: e.kind, value: e.value })?,
+                lost_oho: ids(self.lost_oho),
+                added: edges(&self.added),
+                removed: edges(&self.removed),
+                decision_ms: self.decision_ms,
+                epoch: self.epoch,
+                decided_tick: self.decided_tick,
+                objective: (self.has_objective == 1).then_some(self.objective),
+            },
+            DecisionKind::TeamChanged => BaseRecord::TeamChanged {
+                tick: self.decided_tick,
+                lost: ids(self.lost),
+                rejoined: ids(self.rejoined),
+                added: edges(&self.added),
+                removed: edges(&self.removed),
+                epoch: self.epoch,
+                alive: ids(self.alive),
+            },
+            DecisionKind::Assembled => BaseRecord::Assembled { epoch: self.epoch, tick: self.assembled_tick },
+        })
+    }
+}
+
+impl Default for BaseDecision {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+/// The 0-based index of the 1-based id `id` of one of `count` robots or sensors.
+fn index_of_id(field: &str, id: usize, count: u32) -> Result<u32, InvalidMessage> {
+    if (1..=count as usize).contains(&id) {
+        Ok(id as u32 - 1)
+    } else {
+        Err(InvalidMessage::NotAnId { field: field.into(), value: id as u64, count })
+    }
+}
+
+/// The mask of a strictly ascending list of 1-based robot ids.
+fn robot_mask(field: &str, ids: &[usize], n: u32) -> Result<u128, InvalidMessage> {
+    let mut mask = 0u128;
+    for (k, &id) in ids.iter().enumerate() {
+        let i = index_of_id(&format!("{field}[{k}]"), id, n)?;
+        if mask >> i != 0 {
+            return Err(InvalidMessage::Unordered { field: field.into() });
+        }
+        mask |= 1 << i;
+    }
+    Ok(mask)
+}
+
+/// The neighbour bitsets of a list of edges [i, j] (1-based ids, i < j), strictly ascending.
+fn edge_rows(field: &str, edges: &[[usize; 2]], n: u32) -> Result<[u128; MAX_ROBOTS], InvalidMessage> {
+    let mut rows = [0u128; MAX_ROBOTS];
+    let mut previous = None;
+    for (k, &[a, b]) in edges.iter().enumerate() {
+        let i = index_of_id(&format!("{field}[{k}][0]"), a, n)? as usize;
+        let j = index_of_id(&format!("{field}[{k}][1]"), b, n)? as usize;
+        if i >= j || previous.is_some_and(|p| p >= (i, j)) {
+            return Err(InvalidMessage::Unordered { field: field.into() });
+        }
+        previous = Some((i, j));
+        rows[i] |= 1 << j;
+        rows[j] |= 1 << i;
+    }
+    Ok(rows)
 }
 
 /// One agent's state for supervisors, recorder and peers (agent -> everyone).

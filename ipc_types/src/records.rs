@@ -1,6 +1,7 @@
 //! The run records every process appends to under `RUN_DIR/data/` (JSON lines), from which
 //! `resmon run` assembles `summary.json` and `timeseries.csv`. Ids in records are 1-based.
 
+use crate::messages::Verdict;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, BufWriter, Write};
@@ -31,7 +32,8 @@ pub struct AgentRecord {
     pub qp_mode: String,
 }
 
-/// One base-station event.
+/// One base-station event; its wire form, sent as it is written, is
+/// [`crate::messages::BaseDecision`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum BaseRecord {
@@ -40,8 +42,8 @@ pub enum BaseRecord {
         tick: u64,
         robot: usize,
         sensor: usize,
-        /// "benign", "reconfigured" or "catastrophic".
-        verdict: String,
+        /// Benign, reconfigured or catastrophic, never `Verdict::None`.
+        verdict: Verdict,
         lost_oho: Vec<usize>,
         added: Vec<[usize; 2]>,
         removed: Vec<[usize; 2]>,

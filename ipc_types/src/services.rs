@@ -5,7 +5,7 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName};
 
 use crate::MAX_ROBOTS;
 use crate::messages::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand,
+    AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand,
     WorldTick, WorldTruth,
 };
 use crate::validate::Validate;
@@ -33,12 +33,14 @@ pub enum Channel {
     FaultAck,
     /// [`DesiredGraph`]: base -> everyone.
     DesiredGraph,
+    /// [`BaseDecision`]: base -> recorder, tools.
+    BaseDecision,
     /// [`RecorderProgress`]: recorder -> world.
     RecorderProgress,
 }
 
 /// How many channels there are.
-const CHANNELS: usize = 9;
+const CHANNELS: usize = 10;
 
 impl Channel {
     /// All channels.
@@ -51,6 +53,7 @@ impl Channel {
         Channel::FaultReport,
         Channel::FaultAck,
         Channel::DesiredGraph,
+        Channel::BaseDecision,
         Channel::RecorderProgress,
     ];
 
@@ -65,6 +68,7 @@ impl Channel {
             Channel::FaultReport => "base/fault_report",
             Channel::FaultAck => "base/fault_ack",
             Channel::DesiredGraph => "base/desired_graph",
+            Channel::BaseDecision => "base/decision",
             Channel::RecorderProgress => "recorder/progress",
         }
     }
@@ -120,6 +124,7 @@ message_channel!(
     FaultReport => FaultReport,
     FaultAck => FaultAck,
     DesiredGraph => DesiredGraph,
+    BaseDecision => BaseDecision,
     RecorderProgress => RecorderProgress,
 );
 
@@ -326,7 +331,8 @@ pub fn bridged_backlog(robot_count: u32) -> usize {
 
 /// Publish/subscribe QoS of every service of a bridged run ([`QosProfile::Bridged`]): the
 /// maximum over the channels of [`pubsub_qos`], and a [`bridged_backlog`]; but a history of 1
-/// (not [`FAULT_REPORT_HISTORY`]), since every channel has the same.
+/// (not [`FAULT_REPORT_HISTORY`] or [`DECISION_HISTORY`]), since every channel has the same: across
+/// hosts a recorder started after a decision was sent gets only the last one.
 pub fn bridged_pubsub_qos(robot_count: u32) -> PubSubQos {
     let n = (robot_count as usize).clamp(1, MAX_ROBOTS);
     PubSubQos {
@@ -413,6 +419,10 @@ const FAULT_BACKLOG: usize = 16;
 /// Reports already journaled come again as duplicates, which the station acknowledges once more.
 pub const FAULT_REPORT_HISTORY: usize = 4;
 const _: () = assert!(FAULT_REPORT_HISTORY <= FAULT_BACKLOG);
+/// Decisions a recorder (or tool) gets when it connects after the base station sent them: a run
+/// has a few (the paper run nine), and a recorder started late must not lose them.
+pub const DECISION_HISTORY: usize = 8;
+const _: () = assert!(DECISION_HISTORY < FAULT_BACKLOG);
 
 /// QoS of `channel` for a team of `robot_count` robots (clamped to 1..=MAX_ROBOTS).
 /// Every process of a run must use the same `robot_count`: on open, the values are minimum
@@ -438,6 +448,8 @@ pub fn pubsub_qos(channel: Channel, robot_count: u32) -> PubSubQos {
         Channel::FaultAck => (FEW_PORTS, many, 0, FAULT_BACKLOG),
         // A (re)starting process gets the graph in force at once.
         Channel::DesiredGraph => (FEW_PORTS, many, 1, TICK_BACKLOG),
+        // Read by the recorder and tools only.
+        Channel::BaseDecision => (FEW_PORTS, FEW_PORTS, DECISION_HISTORY, FAULT_BACKLOG),
         // The world (and a restarted one, and tools) gets the recorder's hello when it connects.
         Channel::RecorderProgress => (FEW_PORTS, FEW_PORTS, 1, TICK_BACKLOG),
     };

@@ -1,7 +1,7 @@
 //! Semantic validation of received messages against the run they belong to, and the epoch guard.
 
 use crate::messages::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, Phase, RecorderProgress, RobotReadings, SharedMeasurement,
+    AgentStatus, BaseDecision, DecisionKind, DesiredGraph, FaultAck, FaultReport, Phase, RecorderProgress, RobotReadings, SharedMeasurement,
     VelocityCommand, Verdict, WorldTick, WorldTruth,
 };
 use crate::{MAX_ROBOTS, MAX_ROWS_PER_ROBOT, MAX_SENSORS, MAX_STATE};
@@ -70,6 +70,15 @@ pub enum InvalidMessage {
     /// A `u8` flag other than 0 or 1.
     #[error("field `{field}` = {value} is not a flag (0 or 1)")]
     InvalidFlag { field: String, value: u8 },
+    /// A 1-based id outside the run.
+    #[error("field `{field}` = {value} is not an id of the run (must be in 1..={count})")]
+    NotAnId { field: String, value: u64, count: u32 },
+    /// A list that must be strictly ascending is not.
+    #[error("field `{field}` is not in ascending order without repeats")]
+    Unordered { field: String },
+    /// A field the message's kind does not use is not zero.
+    #[error("field `{field}` is not used by a `{kind}` decision and must be zero")]
+    Unused { field: String, kind: &'static str },
 }
 
 impl InvalidMessage {
@@ -85,7 +94,10 @@ impl InvalidMessage {
             | Self::SelfLoop { field, .. }
             | Self::Asymmetric { field, .. }
             | Self::InvalidEnum { field, .. }
-            | Self::InvalidFlag { field, .. } => field,
+            | Self::InvalidFlag { field, .. }
+            | Self::NotAnId { field, .. }
+            | Self::Unordered { field }
+            | Self::Unused { field, .. } => field,
         }
     }
 
@@ -100,7 +112,10 @@ impl InvalidMessage {
             | Self::SelfLoop { field, .. }
             | Self::Asymmetric { field, .. }
             | Self::InvalidEnum { field, .. }
-            | Self::InvalidFlag { field, .. } => field,
+            | Self::InvalidFlag { field, .. }
+            | Self::NotAnId { field, .. }
+            | Self::Unordered { field }
+            | Self::Unused { field, .. } => field,
         }
     }
 
@@ -475,12 +490,17 @@ impl Validate for DesiredGraph {
 
 /// Symmetric, zero diagonal, no bits at or beyond `n`, rows from `n` on empty.
 pub fn validate_adjacency(adjacency: &[u128; MAX_ROBOTS], n: u32) -> Result<(), InvalidMessage> {
+    neighbour_bitsets("adjacency", adjacency, n)
+}
+
+/// [`validate_adjacency`] of the field `field`.
+fn neighbour_bitsets(field: &'static str, adjacency: &[u128; MAX_ROBOTS], n: u32) -> Result<(), InvalidMessage> {
     for (i, &row) in adjacency.iter().enumerate() {
         let count = if (i as u32) < n { n } else { 0 };
-        mask_within("adjacency", row, count).map_err(|e| e.within_index(i))?;
+        mask_within(field, row, count).map_err(|e| e.within_index(i))?;
         if row >> i & 1 == 1 {
             return Err(InvalidMessage::SelfLoop {
-                field: format!("adjacency[{i}]"),
+                field: format!("{field}[{i}]"),
                 robot: i as u32,
             });
         }
@@ -490,7 +510,7 @@ pub fn validate_adjacency(adjacency: &[u128; MAX_ROBOTS], n: u32) -> Result<(), 
             rest &= rest - 1;
             if adjacency[j] >> i & 1 == 0 {
                 return Err(InvalidMessage::Asymmetric {
-                    field: "adjacency".into(),
+                    field: field.into(),
                     from: i as u32,
                     to: j as u32,
                 });
@@ -498,6 +518,62 @@ pub fn validate_adjacency(adjacency: &[u128; MAX_ROBOTS], n: u32) -> Result<(), 
         }
     }
     Ok(())
+}
+
+/// Every field a decision's kind uses is meaningful, every other is zero (so that the message
+/// and its `base.jsonl` record convert into each other exactly).
+impl Validate for BaseDecision {
+    fn validate(&self, ctx: &ValidationContext) -> Result<(), InvalidMessage> {
+        let n = ctx.robot_count;
+        equals("robot_count", self.robot_count, n)?;
+        let kind = DecisionKind::try_from(self.kind).map_err(|e| InvalidMessage::InvalidEnum { field: "kind".into(), kind: e.kind, value: e.value })?;
+        let zero = |field: &'static str, is_zero: bool| if is_zero { Ok(()) } else { Err(InvalidMessage::Unused { field: field.into(), kind: kind.name() }) };
+        if kind == DecisionKind::Fault {
+            index_below("robot", self.robot, n)?;
+            index_below("sensor", self.sensor, ctx.sensor_count)?;
+            valid_enum::<Verdict>("verdict", "Verdict", self.verdict)?;
+            if self.verdict == Verdict::None as u32 {
+                // A decided fault has an outcome; `None` only says "no fault yet" in a graph.
+                return Err(InvalidMessage::InvalidEnum { field: "verdict".into(), kind: "Verdict of a fault", value: self.verdict });
+            }
+            flag("has_objective", self.has_objective)?;
+            if self.has_objective == 1 {
+                finite("objective", self.objective)?;
+            } else {
+                zero("objective", self.objective.to_bits() == 0)?;
+            }
+            finite("decision_ms", self.decision_ms)?;
+            mask_within("lost_oho", self.lost_oho, n)?;
+        } else {
+            zero("detected_tick", self.detected_tick == 0)?;
+            zero("robot", self.robot == 0)?;
+            zero("sensor", self.sensor == 0)?;
+            zero("verdict", self.verdict == Verdict::None as u32)?;
+            zero("has_objective", self.has_objective == 0)?;
+            zero("objective", self.objective.to_bits() == 0)?;
+            zero("decision_ms", self.decision_ms.to_bits() == 0)?;
+            zero("lost_oho", self.lost_oho == 0)?;
+        }
+        if kind == DecisionKind::TeamChanged {
+            mask_within("lost", self.lost, n)?;
+            mask_within("rejoined", self.rejoined, n)?;
+            mask_within("alive", self.alive, n)?;
+        } else {
+            zero("lost", self.lost == 0)?;
+            zero("rejoined", self.rejoined == 0)?;
+            zero("alive", self.alive == 0)?;
+        }
+        if kind == DecisionKind::Assembled {
+            zero("decided_tick", self.decided_tick == 0)?;
+            zero("added", self.added.iter().all(|&r| r == 0))?;
+            zero("removed", self.removed.iter().all(|&r| r == 0))?;
+        } else {
+            zero("assembled_tick", self.assembled_tick == 0)?;
+            neighbour_bitsets("added", &self.added, n)?;
+            neighbour_bitsets("removed", &self.removed, n)?;
+        }
+        Ok(())
+    }
 }
 
 impl Validate for AgentStatus {

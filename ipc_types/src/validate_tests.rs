@@ -534,6 +534,7 @@ fn type_names_carry_the_protocol_version() {
             <DesiredGraph as ZeroCopySend>::type_name(),
             <AgentStatus as ZeroCopySend>::type_name(),
             <RecorderProgress as ZeroCopySend>::type_name(),
+            <BaseDecision as ZeroCopySend>::type_name(),
         ]
     };
     for (name, short) in names.iter().zip([
@@ -546,6 +547,7 @@ fn type_names_carry_the_protocol_version() {
         "DesiredGraph",
         "AgentStatus",
         "RecorderProgress",
+        "BaseDecision",
     ]) {
         assert_eq!(*name, format!("{expected_prefix}{short}"));
     }
@@ -674,7 +676,7 @@ fn the_bridge_config_defaults_are_the_bridged_profile_of_every_channel() {
             // Except the history of fault reports: one bridged history depth serves every
             // channel, and deeper would hold old ticks too. Across hosts a restarted station gets
             // each agent's last report from the history, and older ones by the agent's retry.
-            assert!(q.history_size >= local.history_size || (c == Channel::FaultReport && q.history_size >= 1), "{c:?} n={n}");
+            assert!(q.history_size >= local.history_size || (matches!(c, Channel::FaultReport | Channel::BaseDecision) && q.history_size >= 1), "{c:?} n={n}");
             assert!(q.subscriber_max_buffer_size >= local.subscriber_max_buffer_size, "{c:?} n={n}");
             let local_event = event_qos(c, n);
             assert!(names.event_qos(c, n).max_notifiers >= local_event.max_notifiers && names.event_qos(c, n).max_listeners >= local_event.max_listeners, "{c:?}");
@@ -749,4 +751,145 @@ fn the_graph_of_the_previous_tick_covers_a_tick() {
     assert!(graph_covers_tick(Some(5), 5));
     assert!(!graph_covers_tick(Some(3), 5));
     assert!(graph_covers_tick(Some(0), 0) && graph_covers_tick(Some(0), 1) && !graph_covers_tick(Some(0), 2));
+}
+
+fn fault_record() -> records::BaseRecord {
+    records::BaseRecord::Fault {
+        tick: 150,
+        robot: 3,
+        sensor: 2,
+        verdict: Verdict::Reconfigured,
+        lost_oho: vec![1, 3],
+        added: vec![[1, 4], [2, 3]],
+        removed: vec![[3, 4]],
+        decision_ms: 0.1 + 0.2,
+        epoch: 2,
+        decided_tick: 152,
+        objective: Some(1.0 / 3.0),
+    }
+}
+
+/// One record of each kind, with and without the optional parts.
+fn every_kind_of_record() -> Vec<records::BaseRecord> {
+    use records::BaseRecord;
+    vec![
+        fault_record(),
+        BaseRecord::Fault { tick: 0, robot: 4, sensor: 1, verdict: Verdict::Catastrophic, lost_oho: vec![], added: vec![], removed: vec![], decision_ms: 0.0, epoch: 9, decided_tick: 3, objective: None },
+        BaseRecord::Fault { tick: 7, robot: 1, sensor: 3, verdict: Verdict::Benign, lost_oho: vec![], added: vec![], removed: vec![], decision_ms: 12.5e-3, epoch: 3, decided_tick: 8, objective: Some(20.0) },
+        BaseRecord::TeamChanged { tick: 300, lost: vec![2], rejoined: vec![], added: vec![[1, 3]], removed: vec![[1, 2], [2, 4]], epoch: 4, alive: vec![1, 3, 4] },
+        BaseRecord::TeamChanged { tick: 400, lost: vec![], rejoined: vec![2], added: vec![], removed: vec![], epoch: 5, alive: vec![1, 2, 3, 4] },
+        BaseRecord::Assembled { epoch: 2, tick: 190 },
+    ]
+}
+
+#[test]
+fn decisions_and_their_records_convert_into_each_other_exactly() {
+    let c = ctx();
+    for (seq, record) in every_kind_of_record().into_iter().enumerate() {
+        let m = BaseDecision::from_record(seq as u64, &record, &c).unwrap_or_else(|e| panic!("{record:?}: {e}"));
+        assert_eq!(m.validate(&c), Ok(()));
+        assert_eq!(m.seq, seq as u64);
+        let back = m.record(&c).unwrap();
+        assert_eq!(back, record);
+        assert_eq!(BaseDecision::from_record(seq as u64, &back, &c), Ok(m), "and back again");
+        // Bit for bit, also through the JSON of base.jsonl.
+        let line = serde_json::to_string(&back).unwrap();
+        assert_eq!(serde_json::from_str::<records::BaseRecord>(&line).unwrap(), record);
+        assert_eq!(line, serde_json::to_string(&record).unwrap());
+    }
+    let m = BaseDecision::from_record(0, &fault_record(), &c).unwrap();
+    assert_eq!((m.kind(), m.robot, m.sensor, m.lost_oho), (Ok(DecisionKind::Fault), 2, 1, 0b101));
+    assert!(m.added[0] >> 3 & 1 == 1 && m.added[3] & 1 == 1, "edges are symmetric bitsets");
+    assert_eq!(m.decision_ms.to_bits(), (0.1f64 + 0.2).to_bits());
+}
+
+#[test]
+fn a_record_no_decision_carries_exactly_is_refused() {
+    use records::BaseRecord;
+    let c = ctx();
+    let with = |f: &dyn Fn(&mut BaseRecord)| {
+        let mut r = fault_record();
+        f(&mut r);
+        BaseDecision::from_record(0, &r, &c).unwrap_err()
+    };
+    let e = with(&|r| if let BaseRecord::Fault { robot, .. } = r { *robot = 0 });
+    assert_eq!(e, InvalidMessage::NotAnId { field: "robot".into(), value: 0, count: 4 });
+    let e = with(&|r| if let BaseRecord::Fault { sensor, .. } = r { *sensor = 4 });
+    assert_eq!(e.field(), "sensor");
+    let e = with(&|r| if let BaseRecord::Fault { lost_oho, .. } = r { *lost_oho = vec![3, 1] });
+    assert_eq!(e, InvalidMessage::Unordered { field: "lost_oho".into() });
+    let e = with(&|r| if let BaseRecord::Fault { lost_oho, .. } = r { *lost_oho = vec![1, 1] });
+    assert_eq!(e.field(), "lost_oho");
+    let e = with(&|r| if let BaseRecord::Fault { lost_oho, .. } = r { *lost_oho = vec![5] });
+    assert_eq!(e.field(), "lost_oho[0]");
+    let e = with(&|r| if let BaseRecord::Fault { added, .. } = r { *added = vec![[4, 1]] });
+    assert_eq!(e, InvalidMessage::Unordered { field: "added".into() });
+    let e = with(&|r| if let BaseRecord::Fault { added, .. } = r { *added = vec![[2, 3], [1, 4]] });
+    assert_eq!(e.field(), "added");
+    let e = with(&|r| if let BaseRecord::Fault { removed, .. } = r { *removed = vec![[1, 9]] });
+    assert_eq!(e.field(), "removed[0][1]");
+    let e = with(&|r| if let BaseRecord::Fault { verdict, .. } = r { *verdict = Verdict::None });
+    assert_eq!(e.field(), "verdict");
+    let e = with(&|r| if let BaseRecord::Fault { decision_ms, .. } = r { *decision_ms = f64::NAN });
+    assert_eq!(e.field(), "decision_ms");
+    let team = BaseRecord::TeamChanged { tick: 1, lost: vec![], rejoined: vec![], added: vec![], removed: vec![], epoch: 2, alive: vec![0] };
+    assert_eq!(BaseDecision::from_record(0, &team, &c).unwrap_err().field(), "alive[0]");
+    // A non-finite objective is stored as base.jsonl stores it: as none.
+    let mut r = fault_record();
+    if let BaseRecord::Fault { objective, .. } = &mut r {
+        *objective = Some(f64::INFINITY);
+    }
+    assert!(matches!(BaseDecision::from_record(0, &r, &c).unwrap().record(&c), Ok(BaseRecord::Fault { objective: None, .. })));
+}
+
+#[test]
+fn base_decision_bad_fields_are_named() {
+    let c = ctx();
+    let good = BaseDecision::from_record(0, &fault_record(), &c).unwrap();
+    let assembled = BaseDecision::from_record(1, &records::BaseRecord::Assembled { epoch: 2, tick: 190 }, &c).unwrap();
+    let team = BaseDecision::from_record(2, &every_kind_of_record()[3], &c).unwrap();
+    let bad = |base: &BaseDecision, f: &dyn Fn(&mut BaseDecision), field: &str| {
+        let mut m = *base;
+        f(&mut m);
+        let e = rejected(&m, &c, field);
+        // Compared as text: a NaN in the error is not equal to itself.
+        assert_eq!(m.record(&c).map_err(|e| e.to_string()), Err(e.to_string()), "no record of an invalid message");
+        e
+    };
+    assert!(matches!(bad(&good, &|m| m.kind = 3, "kind"), InvalidMessage::InvalidEnum { kind: "DecisionKind", value: 3, .. }));
+    bad(&good, &|m| m.robot_count = 5, "robot_count");
+    bad(&good, &|m| m.robot = 4, "robot");
+    bad(&good, &|m| m.sensor = 3, "sensor");
+    bad(&good, &|m| m.verdict = 9, "verdict");
+    bad(&good, &|m| m.verdict = Verdict::None.into(), "verdict");
+    bad(&good, &|m| m.has_objective = 2, "has_objective");
+    bad(&good, &|m| m.objective = f64::NAN, "objective");
+    bad(&good, &|m| (m.has_objective, m.objective) = (0, 1.0), "objective");
+    bad(&good, &|m| m.decision_ms = f64::INFINITY, "decision_ms");
+    bad(&good, &|m| m.lost_oho = 1 << 4, "lost_oho");
+    assert!(matches!(bad(&good, &|m| m.added[0] |= 1 << 2, "added"), InvalidMessage::Asymmetric { .. }));
+    bad(&good, &|m| m.removed[1] |= 1 << 1, "removed[1]");
+    bad(&good, &|m| m.removed[5] = 1, "removed[5]");
+    assert_eq!(bad(&good, &|m| m.alive = 1, "alive"), InvalidMessage::Unused { field: "alive".into(), kind: "fault" });
+    bad(&good, &|m| m.assembled_tick = 3, "assembled_tick");
+    bad(&team, &|m| m.verdict = Verdict::Benign.into(), "verdict");
+    bad(&team, &|m| m.lost = 1 << 4, "lost");
+    bad(&team, &|m| m.detected_tick = 1, "detected_tick");
+    bad(&team, &|m| m.decision_ms = -0.0, "decision_ms");
+    bad(&assembled, &|m| m.decided_tick = 1, "decided_tick");
+    bad(&assembled, &|m| m.added[0] = 0b10, "added");
+    bad(&assembled, &|m| m.robot = 1, "robot");
+    assert!(rejected(&BaseDecision::zeroed(), &c, "robot_count").to_string().contains("robot_count"));
+}
+
+#[test]
+fn verdicts_have_one_spelling() {
+    for v in Verdict::ALL {
+        assert_eq!(Verdict::from_name(v.name()), Some(v));
+        assert_eq!(serde_json::to_string(&v).unwrap(), format!("\"{}\"", v.name()));
+        assert_eq!(serde_json::from_str::<Verdict>(&format!("\"{v}\"")).unwrap(), v);
+    }
+    assert_eq!(Verdict::Reconfigured.name(), "reconfigured");
+    let e = serde_json::from_str::<Verdict>("\"Reconfigured\"").unwrap_err().to_string();
+    assert!(e.contains("unknown verdict") && e.contains("benign"), "{e}");
 }
