@@ -244,7 +244,7 @@ mod tests {
     }
 
     fn fault_record(epoch: u64) -> BaseRecord {
-        BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: "reconfigured".into(), lost_oho: vec![8], added: vec![[4, 8]], removed: vec![], decision_ms: 0.3, epoch, decided_tick: 152, objective: Some(1.5) }
+        BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: ipc_types::Verdict::Reconfigured, lost_oho: vec![8], added: vec![[4, 8]], removed: vec![], decision_ms: 0.3, epoch, decided_tick: 152, objective: Some(1.5) }
     }
 
     #[test]

@@ -6,9 +6,9 @@ use base_station::planner::Policy;
 use base_station::station::{reports_in_hand, Fault, StationCore, StatusBoard};
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats, BASE_STATION_PROCESS};
+use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats, RecordError, BASE_STATION_PROCESS};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, STARTUP_REPEAT};
-use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, WorldTick, WORLD_TICK_FINAL};
+use ipc_types::{AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, ValidationContext, WorldTick, WORLD_TICK_FINAL};
 use std::process::ExitCode;
 use team_model::sensors::SensorSet;
 use std::time::{Duration, Instant};
@@ -53,6 +53,38 @@ fn publish_graph_again_if_due(graph_out: &mut Outbox<DesiredGraph>, station: &St
     }
 }
 
+/// The station's records: each is appended to `base.jsonl`, then sent as a [`BaseDecision`]
+/// numbered by its position in the file.
+struct Records {
+    file: JsonlWriter,
+    out: Outbox<BaseDecision>,
+    ctx: ValidationContext,
+    /// Records in the file.
+    count: u64,
+}
+
+impl Records {
+    fn write(&mut self, record: &BaseRecord) -> Result<(), RecordError> {
+        self.file.write(record)?;
+        self.file.flush()?;
+        self.send(self.count, record);
+        self.count += 1;
+        Ok(())
+    }
+
+    /// Sends the `seq`-th record. The file is the record of the run: a record that fails to go
+    /// out is logged, and the run goes on.
+    fn send(&mut self, seq: u64, record: &BaseRecord) {
+        let sent = BaseDecision::from_record(seq, record, &self.ctx).map_err(|e| e.to_string()).and_then(|m| {
+            // No wake-up: the recorder drains every channel with each world tick.
+            self.out.send_without_waking(&m).map_err(|e| e.to_string())
+        });
+        if let Err(e) = sent {
+            warn!("record {seq} of base.jsonl was not sent as a decision: {e}");
+        }
+    }
+}
+
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // Checked before any IPC resource exists; a finite value beyond `Duration` is refused too.
     let grace = Some(args.robot_lost_grace_s)
@@ -66,6 +98,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut station = StationCore::new(&s, args.policy);
     let mut graph_out = Outbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let mut ack_out = Outbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
+    let decisions_out = Outbox::<BaseDecision>::create(&shell.node, &shell.names, &ctx)?;
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
     let statuses_in = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let reports_in = Inbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
@@ -75,7 +108,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // may arrive after the status when it crosses hosts).
     let waiter = shell.waiter(&waitset, &[&ticks_in, &statuses_in])?;
     let records_path = data_path(shell.run_dir(), "base.jsonl");
-    let mut records = JsonlWriter::append(&records_path)?;
+    let file = JsonlWriter::append(&records_path)?;
     let chaos_plan_delay = match std::env::var(CHAOS_PLAN_DELAY_ENV) {
         Ok(v) => Duration::from_millis(v.parse::<u64>().map_err(|e| format!("{CHAOS_PLAN_DELAY_ENV}={v:?}: {e}"))?),
         Err(_) => Duration::ZERO,
@@ -89,14 +122,18 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut pending_decisions = in_flight;
     // Journaled before recorded: restore the records a crash in between left out.
-    let recorded = if entries.is_empty() { 0 } else { ipc_types::records::read_jsonl::<BaseRecord>(&records_path)?.len() };
-    let missing = base_station::journal::unrecorded(&entries, recorded);
+    let recorded = if entries.is_empty() { Vec::new() } else { ipc_types::records::read_jsonl::<BaseRecord>(&records_path)? };
+    let mut records = Records { file, out: decisions_out, ctx, count: recorded.len() as u64 };
+    // The predecessor may have died between writing a record and sending it: all again.
+    for (seq, r) in recorded.iter().enumerate() {
+        records.send(seq as u64, r);
+    }
+    let missing = base_station::journal::unrecorded(&entries, recorded.len());
     if !missing.is_empty() {
         info!("restoring {} record(s) from the journal", missing.len());
         for r in &missing {
             records.write(r)?;
         }
-        records.flush()?;
     }
 
     graph_out.send(&station.message(u64::MAX))?;
@@ -114,8 +151,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     loop {
         let mut tick: Option<Box<WorldTick>> = None;
         let end = waiter.wait_until_paced(Instant::now() + IDLE_WAIT, &mut tick_pace, || {
-            // Late subscribers (a restarted agent) get the last graph from the history.
+            // Late subscribers (a restarted agent) get the last graph from the history, a late
+            // recorder the decisions.
             let _ = graph_out.update_connections();
+            let _ = records.out.update_connections();
             // Until the first tick, the start-up graph again now and then.
             if !ticks_seen {
                 publish_graph_again_if_due(&mut graph_out, &station, last_decided, &mut graph_sent);
@@ -195,7 +234,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             warn!("team changed: {record:?}");
             journal.append(&JournalEntry::TeamChanged { lost: bits_u32(lost), rejoined: bits_u32(rejoined), state: station.team_state(t), record: base_station::journal::record_json(&record) })?;
             records.write(&record)?;
-            records.flush()?;
         }
 
         reports_in.drain(&ctx, |r| reports.push(*r));
@@ -218,7 +256,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 info!("fault: robot {} sensor {} (tick {}): {:?}", fault.robot + 1, fault.sensor + 1, fault.detected_tick, record);
                 journal.append(&JournalEntry::Decision { robot: fault.robot as u32, sensor: fault.sensor as u32, detected_tick: fault.detected_tick, state: station.team_state(t), record: base_station::journal::record_json(&record) })?;
                 records.write(&record)?;
-                records.flush()?;
             }
         }
         // Acknowledged once journaled and decided; duplicates too (at-least-once delivery).
@@ -231,12 +268,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 journal.append(&JournalEntry::Assembled { epoch, tick })?;
             }
             records.write(&record)?;
-            records.flush()?;
         }
         graph_out.send(&station.message(t))?;
         (last_decided, graph_sent) = (t, Instant::now());
     }
-    records.flush()?;
+    records.file.flush()?;
     let mut stats = ProcessStats { process: BASE_STATION_PROCESS.into(), deadline_misses, ..Default::default() };
     for st in [ticks_in.stats(), statuses_in.stats(), reports_in.stats()] {
         stats.absorb(&st);

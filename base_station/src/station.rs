@@ -99,14 +99,9 @@ impl StationCore {
                     if !self.in_team(&f) || !self.applied.insert((f.robot, f.sensor)) {
                         continue;
                     }
-                    let verdict = match e.record() {
-                        Some(BaseRecord::Fault { verdict, .. }) => verdict,
-                        _ => String::new(),
-                    };
                     in_flight.retain(|g| (g.robot, g.sensor) != (f.robot, f.sensor));
-                    self.last_verdict = match verdict.as_str() {
-                        "benign" => Verdict::Benign,
-                        "reconfigured" => Verdict::Reconfigured,
+                    self.last_verdict = match e.record() {
+                        Some(BaseRecord::Fault { verdict, .. }) => verdict,
                         _ => Verdict::Catastrophic,
                     };
                     if self.last_verdict == Verdict::Reconfigured {
@@ -232,7 +227,7 @@ impl StationCore {
             tick: f.detected_tick,
             robot: f.robot + 1,
             sensor: f.sensor + 1,
-            verdict: verdict_name(verdict).into(),
+            verdict,
             lost_oho: lost,
             added,
             removed,
@@ -331,15 +326,6 @@ pub fn reports_in_hand(resources: &[SensorSet], believed_failed: &[SensorSet], r
     resources.iter().zip(believed_failed).zip(reported).all(|((&has, &failed), &got)| has & failed & !got == 0)
 }
 
-pub fn verdict_name(v: Verdict) -> &'static str {
-    match v {
-        Verdict::None => "none",
-        Verdict::Benign => "benign",
-        Verdict::Reconfigured => "reconfigured",
-        Verdict::Catastrophic => "catastrophic",
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -405,7 +391,8 @@ mod tests {
             assert!(st.decide(f, tick + 12, &poses).is_none(), "a duplicate report is applied once");
             assert!(s.team.team_oho(st.graph(), st.resources()));
         }
-        assert_eq!(verdicts, ["reconfigured", "benign", "reconfigured", "benign", "reconfigured", "benign"]);
+        use Verdict::{Benign, Reconfigured};
+        assert_eq!(verdicts, [Reconfigured, Benign, Reconfigured, Benign, Reconfigured, Benign]);
         assert_eq!(st.resources(), &s.resources_after_failures(6)[..]);
     }
 
