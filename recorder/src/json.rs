@@ -3,9 +3,10 @@
 //! 1-based as in every other resmon file, enums by name. `resmon replay` reads the same types
 //! back, so writer and reader cannot disagree on a field.
 
+use ipc_types::records::BaseRecord;
 use ipc_types::{
-    AgentStatus, DesiredGraph, FaultAck, FaultReport, MAX_ROBOTS, Phase, SharedMeasurement,
-    VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth,
+    AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, InvalidMessage, MAX_ROBOTS, Phase, SharedMeasurement,
+    ValidationContext, VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth,
 };
 use serde::{Deserialize, Serialize};
 
@@ -212,14 +213,12 @@ pub struct DesiredGraphJson {
     pub resources: Vec<Vec<usize>>,
     /// "monitoring", "planning" or "assembling".
     pub phase: String,
-    /// "none", "benign", "reconfigured" or "catastrophic".
-    pub last_verdict: String,
+    /// Outcome of the last fault handled ("none" before the first).
+    pub last_verdict: Verdict,
 }
 
 /// Names of [`Phase`] values in recordings.
 pub const PHASES: [&str; 3] = ["monitoring", "planning", "assembling"];
-/// Names of [`Verdict`] values in recordings.
-pub const VERDICTS: [&str; 4] = ["none", "benign", "reconfigured", "catastrophic"];
 
 /// The recording's name of a phase carried as `u32` (validated messages carry known values).
 pub fn phase_name(phase: u32) -> &'static str {
@@ -231,16 +230,6 @@ pub fn phase_name(phase: u32) -> &'static str {
     }
 }
 
-/// The recording's name of a verdict carried as `u32`.
-pub fn verdict_name(verdict: u32) -> &'static str {
-    match Verdict::try_from(verdict) {
-        Ok(Verdict::None) => VERDICTS[0],
-        Ok(Verdict::Benign) => VERDICTS[1],
-        Ok(Verdict::Reconfigured) => VERDICTS[2],
-        Ok(Verdict::Catastrophic) => VERDICTS[3],
-        Err(_) => "unknown",
-    }
-}
 
 impl From<&DesiredGraph> for DesiredGraphJson {
     fn from(m: &DesiredGraph) -> Self {
@@ -261,7 +250,31 @@ impl From<&DesiredGraph> for DesiredGraphJson {
             edges,
             resources: m.resources[..n].iter().map(|g| sensor_ids(*g)).collect(),
             phase: phase_name(m.phase).into(),
-            last_verdict: verdict_name(m.last_verdict).into(),
+            // Validated messages carry a known verdict.
+            last_verdict: m.last_verdict().unwrap_or_default(),
+        }
+    }
+}
+
+/// `/base/decision`: one base-station decision, its `base.jsonl` record as the station wrote it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DecisionJson {
+    /// Position of the record in `base.jsonl` (a restarted station sends its records again).
+    pub seq: u64,
+    pub record: BaseRecord,
+}
+
+impl DecisionJson {
+    /// The JSON form of a decision valid in the run `ctx`.
+    pub fn new(m: &BaseDecision, ctx: &ValidationContext) -> Result<Self, InvalidMessage> {
+        Ok(Self { seq: m.seq, record: m.record(ctx)? })
+    }
+
+    /// The tick the decision was taken at (a fault's `decided_tick`, not its detection).
+    pub fn tick(&self) -> u64 {
+        match &self.record {
+            BaseRecord::Fault { decided_tick, .. } => *decided_tick,
+            BaseRecord::TeamChanged { tick, .. } | BaseRecord::Assembled { tick, .. } => *tick,
         }
     }
 }
@@ -337,7 +350,8 @@ mod tests {
         let j = DesiredGraphJson::from(&m);
         assert_eq!(j.edges, vec![[1, 2], [2, 4], [3, 4]]);
         assert_eq!(j.resources, vec![vec![1], vec![2, 3], vec![], vec![5]]);
-        assert_eq!((j.phase.as_str(), j.last_verdict.as_str(), j.decided_tick), ("assembling", "reconfigured", Some(150)));
+        assert_eq!((j.phase.as_str(), j.last_verdict, j.decided_tick), ("assembling", Verdict::Reconfigured, Some(150)));
+        assert_eq!(serde_json::to_value(&j).unwrap()["last_verdict"], "reconfigured");
         m.decided_tick = BEFORE_TICK_0;
         assert_eq!(DesiredGraphJson::from(&m).decided_tick, None);
     }

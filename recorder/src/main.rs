@@ -8,7 +8,7 @@ use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
 use ipc_types::records::{agent_process, data_path, own_resource_usage, ProcessStats, BASE_STATION_PROCESS, RECORDER_PROCESS, WORLD_PROCESS};
 use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, init_logging};
-use ipc_types::{AgentStatus, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
+use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
 use recorder::schema::topic;
@@ -80,6 +80,7 @@ struct Inboxes {
     reports: Inbox<FaultReport>,
     acks: Inbox<FaultAck>,
     graphs: Inbox<DesiredGraph>,
+    decisions: Inbox<BaseDecision>,
 }
 
 impl Inboxes {
@@ -99,6 +100,7 @@ impl Inboxes {
             reports: Inbox::create(node, names, ctx)?,
             acks: Inbox::create(node, names, ctx)?,
             graphs: Inbox::create(node, names, ctx)?,
+            decisions: Inbox::create(node, names, ctx)?,
         })
     }
 
@@ -112,6 +114,7 @@ impl Inboxes {
             (Channel::FaultReport, self.reports.stats()),
             (Channel::FaultAck, self.acks.stats()),
             (Channel::DesiredGraph, self.graphs.stats()),
+            (Channel::BaseDecision, self.decisions.stats()),
         ]
     }
 
@@ -131,6 +134,12 @@ impl Inboxes {
             queue(tx, c, Payload::WorldTruth(m.into()));
         });
         self.graphs.drain(ctx, |m| queue(tx, c, Payload::DesiredGraph(m.into())));
+        self.decisions.drain(ctx, |m| {
+            // Validated on receipt, so it converts.
+            if let Ok(d) = DecisionJson::new(m, ctx) {
+                queue(tx, c, Payload::Decision(d));
+            }
+        });
         self.reports.drain(ctx, |m| queue(tx, c, Payload::FaultReport(m.into())));
         self.acks.drain(ctx, |m| queue(tx, c, Payload::FaultAck(m.into())));
         self.measurements.drain(ctx, |m| {

@@ -33,6 +33,7 @@ pub enum Payload {
     FaultReport(FaultReportJson),
     FaultAck(FaultAckJson),
     DesiredGraph(DesiredGraphJson),
+    Decision(DecisionJson),
 }
 
 impl Payload {
@@ -47,6 +48,7 @@ impl Payload {
             Payload::FaultReport(_) => Channel::FaultReport,
             Payload::FaultAck(_) => Channel::FaultAck,
             Payload::DesiredGraph(_) => Channel::DesiredGraph,
+            Payload::Decision(_) => Channel::BaseDecision,
         }
     }
 
@@ -60,6 +62,7 @@ impl Payload {
             Payload::Measurement(m) => Some(m.tick),
             Payload::Status(m) => Some(m.tick.unwrap_or(0)),
             Payload::DesiredGraph(m) => Some(m.decided_tick.unwrap_or(0)),
+            Payload::Decision(m) => Some(m.tick()),
             Payload::FaultReport(_) | Payload::FaultAck(_) => None,
         }
     }
@@ -74,6 +77,7 @@ impl Payload {
             Payload::FaultReport(m) => serde_json::to_vec(m),
             Payload::FaultAck(m) => serde_json::to_vec(m),
             Payload::DesiredGraph(m) => serde_json::to_vec(m),
+            Payload::Decision(m) => serde_json::to_vec(m),
         }
     }
 }
@@ -203,7 +207,7 @@ mod tests {
         let bytes = w.finish().unwrap().into_inner();
 
         let summary = mcap::Summary::read(&bytes).unwrap().expect("summary section written");
-        assert_eq!(summary.channels.len(), 8);
+        assert_eq!(summary.channels.len(), 9);
         for ch in summary.channels.values() {
             let s = ch.schema.as_ref().expect("every channel has a schema");
             assert_eq!((s.encoding.as_str(), ch.message_encoding.as_str()), ("jsonschema", "json"));

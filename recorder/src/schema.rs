@@ -1,8 +1,9 @@
 //! The topics of a recording and the JSON Schema of each (schema encoding `jsonschema`, message
 //! encoding `json`, as Foxglove Studio reads them). The schemas describe the types of
-//! [`crate::json`] exactly: every property is required and no other is allowed.
+//! [`crate::json`] exactly: every property is required and no other is allowed (a decision's
+//! record is one of three such objects, by its kind).
 
-use ipc_types::Channel;
+use ipc_types::{Channel, DecisionKind, Verdict};
 use serde_json::{Value, json};
 
 /// Whether a recording holds `channel`: every channel but the recorder's own
@@ -37,6 +38,7 @@ pub fn schema_name(channel: Channel) -> &'static str {
         Channel::FaultReport => "resmon.FaultReport",
         Channel::FaultAck => "resmon.FaultAck",
         Channel::DesiredGraph => "resmon.DesiredGraph",
+        Channel::BaseDecision => "resmon.BaseDecision",
         Channel::RecorderProgress => "resmon.RecorderProgress",
     }
 }
@@ -77,6 +79,58 @@ fn id(description: &str) -> Value {
 
 fn names(values: &[&str], description: &str) -> Value {
     json!({ "type": "string", "enum": values, "description": description })
+}
+
+fn edges(description: &str) -> Value {
+    json!({ "type": "array", "description": description, "items": { "type": "array", "items": { "type": "integer", "minimum": 1 }, "minItems": 2, "maxItems": 2 } })
+}
+
+/// A `base.jsonl` record of one kind: its `kind` tag and `properties`.
+fn record_of(kind: DecisionKind, description: &str, properties: &[(&str, Value)]) -> Value {
+    let mut all = vec![("kind", names(&[kind.name()], "what was decided"))];
+    all.extend_from_slice(properties);
+    object(description, &all)
+}
+
+/// The `base.jsonl` record of a decision, one of its three kinds.
+fn base_record() -> Value {
+    let fault_verdicts: Vec<&str> = Verdict::ALL.into_iter().filter(|v| *v != Verdict::None).map(Verdict::name).collect();
+    let fault = record_of(
+        DecisionKind::Fault,
+        "A fault accepted and decided",
+        &[
+            ("tick", integer("tick the fault was detected at")),
+            ("robot", id("faulty robot")),
+            ("sensor", id("faulty sensor")),
+            ("verdict", names(&fault_verdicts, "outcome of the decision")),
+            ("lost_oho", ids("robots not one-hop observable after the fault")),
+            ("added", edges("edges [i, j], i < j, added to the desired graph")),
+            ("removed", edges("edges [i, j], i < j, removed from the desired graph")),
+            ("decision_ms", number("wall-clock planning time, ms")),
+            ("epoch", integer("desired-graph epoch the decision starts")),
+            ("decided_tick", integer("tick the fault was decided at")),
+            ("objective", json!({ "type": ["number", "null"], "description": "the planner's objective of the decided team; null if it has none" })),
+        ],
+    );
+    let team_changed = record_of(
+        DecisionKind::TeamChanged,
+        "Robots declared lost (silent past the grace period) or back, and the team re-planned",
+        &[
+            ("tick", integer("tick the team was re-planned at")),
+            ("lost", ids("robots declared lost")),
+            ("rejoined", ids("robots back")),
+            ("added", edges("edges [i, j], i < j, added to the desired graph")),
+            ("removed", edges("edges [i, j], i < j, removed from the desired graph")),
+            ("epoch", integer("desired-graph epoch the decision starts")),
+            ("alive", ids("robots in the team after it")),
+        ],
+    );
+    let assembled = record_of(
+        DecisionKind::Assembled,
+        "Every edge of the desired graph of an epoch is realised by the robots' poses",
+        &[("epoch", integer("desired-graph epoch assembled")), ("tick", integer("tick whose poses realise it"))],
+    );
+    json!({ "description": "the record, as the base station wrote it to base.jsonl", "oneOf": [fault, team_changed, assembled] })
 }
 
 /// The JSON Schema (draft 2020-12) of a channel's messages.
@@ -168,14 +222,15 @@ pub fn schema(channel: Channel) -> Value {
                 ("robot_count", integer("robots in the run")),
                 ("decided_tick", nullable_tick("tick the graph was decided at; null for the initial graph")),
                 ("alive", ids("robots in the team")),
-                (
-                    "edges",
-                    json!({ "type": "array", "description": "edges [i, j], i < j", "items": { "type": "array", "items": { "type": "integer", "minimum": 1 }, "minItems": 2, "maxItems": 2 } }),
-                ),
+                ("edges", edges("edges [i, j], i < j")),
                 ("resources", json!({ "type": "array", "description": "each robot's sensors (Γ), in id order", "items": { "type": "array", "items": { "type": "integer", "minimum": 1 } } })),
                 ("phase", names(&crate::json::PHASES, "reconfiguration phase")),
-                ("last_verdict", names(&crate::json::VERDICTS, "outcome of the last fault handled")),
+                ("last_verdict", names(&Verdict::ALL.map(Verdict::name), "outcome of the last fault handled")),
             ],
+        ),
+        Channel::BaseDecision => object(
+            "One base-station decision, sent when the base station writes its record",
+            &[("seq", integer("position of the record in base.jsonl; a restarted base station sends its records again")), ("record", base_record())],
         ),
         Channel::RecorderProgress => object(
             "How far the recorder has received the run",
@@ -199,6 +254,10 @@ pub(crate) mod tests {
     /// minimum, properties/required/additionalProperties, items, minItems/maxItems); returns
     /// the first violation with its path.
     pub(crate) fn check(schema: &Value, value: &Value, path: &str) -> Result<(), String> {
+        if let Some(options) = schema["oneOf"].as_array() {
+            let matching = options.iter().filter(|o| check(o, value, path).is_ok()).count();
+            return if matching == 1 { Ok(()) } else { Err(format!("{path}: {value} matches {matching} of the {} alternatives", options.len())) };
+        }
         let types: Vec<&str> = match &schema["type"] {
             Value::String(t) => vec![t.as_str()],
             Value::Array(ts) => ts.iter().filter_map(Value::as_str).collect(),
@@ -287,8 +346,38 @@ pub(crate) mod tests {
             (Channel::AgentStatus, v(serde_json::to_value(AgentStatusJson::from(&status)))),
             (Channel::FaultReport, v(serde_json::to_value(FaultReportJson::from(&FaultReport { robot: 0, sensor: 2, detected_tick: 5, report_id: 1 })))),
             (Channel::FaultAck, v(serde_json::to_value(FaultAckJson::from(&FaultAck { robot: 0, sensor: 2, report_id: 1 })))),
+            (Channel::BaseDecision, v(serde_json::to_value(&decisions()[0]))),
             (Channel::DesiredGraph, v(serde_json::to_value(DesiredGraphJson::from(&graph)))),
         ]
+    }
+
+    /// A decision of each kind, from messages, in a run of 3 robots and 4 sensors.
+    pub(crate) fn decisions() -> Vec<DecisionJson> {
+        use ipc_types::records::BaseRecord;
+        let ctx = ValidationContext::new(3, 4, 6, 8).unwrap();
+        let records = [
+            BaseRecord::Fault { tick: 150, robot: 2, sensor: 4, verdict: Verdict::Reconfigured, lost_oho: vec![3], added: vec![[1, 3]], removed: vec![], decision_ms: 0.25, epoch: 2, decided_tick: 152, objective: None },
+            BaseRecord::TeamChanged { tick: 40, lost: vec![2], rejoined: vec![], added: vec![[1, 3]], removed: vec![[1, 2]], epoch: 3, alive: vec![1, 3] },
+            BaseRecord::Assembled { epoch: 2, tick: 190 },
+        ];
+        records.iter().enumerate().map(|(seq, r)| DecisionJson::new(&BaseDecision::from_record(seq as u64, r, &ctx).unwrap(), &ctx).unwrap()).collect()
+    }
+
+    #[test]
+    fn every_kind_of_decision_fits_the_schema_and_only_its_own_properties() {
+        let s = schema(Channel::BaseDecision);
+        for d in decisions() {
+            let v = serde_json::to_value(&d).unwrap();
+            check(&s, &v, "decision").unwrap();
+            assert_eq!(serde_json::from_value::<DecisionJson>(v).unwrap(), d, "the recording reads back the record");
+        }
+        let mut v = serde_json::to_value(&decisions()[2]).unwrap();
+        v["record"]["verdict"] = json!("benign");
+        assert!(check(&s, &v, "decision").unwrap_err().contains("matches 0"), "an assembly has no verdict");
+        let mut v = serde_json::to_value(&decisions()[0]).unwrap();
+        v["record"]["verdict"] = json!("none");
+        assert!(check(&s, &v, "decision").is_err(), "a fault has an outcome");
+        assert_eq!(decisions()[0].tick(), 152, "stamped with the tick it was decided at");
     }
 
     #[test]
