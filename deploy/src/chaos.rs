@@ -384,7 +384,7 @@ fn reference_run(setup: &Setup, dir: &Path) -> Result<Reference, ChaosError> {
     let windows = summary
         .faults
         .iter()
-        .filter(|f| f.verdict == "reconfigured")
+        .filter(|f| f.verdict == ipc_types::Verdict::Reconfigured)
         .map(|f| Window { robot: f.robot, sensor: f.sensor, start: f.tick, end: f.assembled_tick.unwrap_or(f.tick).max(f.tick) })
         .collect();
     Ok(Reference { summary, windows, faults })

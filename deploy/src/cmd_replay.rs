@@ -3,22 +3,12 @@
 //! analysed elsewhere. The scenario comes from the recording's `scenario.toml` attachment and
 //! the process counters from its `resmon.process_stats` metadata.
 //!
-//! What a recording holds and what it cannot:
+//! Where each record comes from:
 //! - world records: `/world/truth` (state) joined with `/world/tick` (poses) by tick;
 //! - agent records: `/agent/status`; `qp_mode` is "nominal" without a QP fallback, else
 //!   "stopped" when the robot's command of that tick is zero and "fcbf_slack" otherwise;
-//! - base-station records: from the `/base/desired_graph` stream, each decided graph compared
-//!   with the one before — robots lost or back, sensors gone from Γ (one fault each, its tick
-//!   from `/base/fault_report`), edges added and removed, the phase (an assembly is the end of
-//!   `assembling`); `lost_oho` and `objective` are recomputed from the scenario's team model
-//!   exactly as the planner defines them. Not recoverable: `decision_ms` (wall-clock planning
-//!   time, on no topic) is NaN, i.e. `null` in `summary.json`. When one tick decides several
-//!   faults (or a team change and faults) the recording holds only the tick's final graph: the
-//!   team change keeps the edges of its own robots; the other edge changes go to the tick's first
-//!   fault that leaves a robot without OHO (else its last fault), whose verdict is "reconfigured"
-//!   (or the tick's verdict if it is the last); faults before it are "benign", faults after it
-//!   are judged on the final graph, and the last one has the tick's verdict. This is exact when
-//!   only that one fault changes the graph. A catastrophic verdict lists no removed edges.
+//! - base-station records: `/base/decision`, each the record the station wrote to `base.jsonl`,
+//!   `decision_ms` included; one per position in the file, in file order.
 
 use crate::outputs::{write_outputs_from, RunRecords, Summary};
 use ipc_types::records::{AgentRecord, BaseRecord, ProcessStats, WorldRecord};
@@ -27,9 +17,7 @@ use recorder::schema::channel_of_topic;
 use recorder::{RECORDER_METADATA, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use team_model::graph::bits;
-use team_model::sensors::SensorSet;
-use team_model::{Graph, Scenario};
+use team_model::Scenario;
 
 /// The MCAP crate the recordings are read with and the recorder crate that writes them (topics,
 /// JSON types, schemas), for tools and tests that inspect recordings directly.
@@ -79,6 +67,10 @@ pub struct Recording {
     pub reports: Vec<FaultReportJson>,
     pub acks: Vec<FaultAckJson>,
     pub graphs: Vec<DesiredGraphJson>,
+    /// The base station's decisions, as received (a restarted station sends its records again).
+    pub decisions: Vec<DecisionJson>,
+    /// Whether the recording has the `/base/decision` topic (a recorder before it had none).
+    pub has_decision_topic: bool,
     /// The processes' counters, as the recorder found them at the end of the run.
     pub stats: Vec<ProcessStats>,
     /// The `resmon.run` metadata (robots, ticks, time step, mode, prefix, versions).
@@ -92,7 +84,27 @@ pub struct Recording {
 impl Recording {
     /// Messages decoded over all topics.
     pub fn message_count(&self) -> usize {
-        self.world_ticks.len() + self.truths.len() + self.commands.len() + self.measurements.len() + self.statuses.len() + self.reports.len() + self.acks.len() + self.graphs.len()
+        self.world_ticks.len() + self.truths.len() + self.commands.len() + self.measurements.len() + self.statuses.len() + self.reports.len() + self.acks.len() + self.graphs.len() + self.decisions.len()
+    }
+
+    /// The base station's records, one per position in `base.jsonl`, in file order.
+    pub fn base_records(&self) -> Vec<BaseRecord> {
+        // Repeats of a position are copies of one line of the file: keep the first.
+        let by_seq: BTreeMap<u64, &BaseRecord> = self.decisions.iter().rev().map(|d| (d.seq, &d.record)).collect();
+        by_seq.into_values().cloned().collect()
+    }
+
+    /// Why the base station's records replayed are not all it wrote, if they are not: positions
+    /// of `base.jsonl` with no decision in the recording before the last one that has, or no
+    /// decision topic at all.
+    pub fn missing_decisions(&self) -> Option<String> {
+        if !self.has_decision_topic {
+            return Some(format!("the recording has no {} topic (an older recorder): the replayed summary lists no decisions", recorder::schema::topic(ipc_types::Channel::BaseDecision)));
+        }
+        let seqs: std::collections::BTreeSet<u64> = self.decisions.iter().map(|d| d.seq).collect();
+        let last = *seqs.last()?;
+        let missing: Vec<u64> = (0..last).filter(|s| !seqs.contains(s)).collect();
+        (!missing.is_empty()).then(|| format!("the recording lacks base-station records {missing:?} (0-based positions in base.jsonl): the replayed summary leaves them out"))
     }
 }
 
@@ -117,9 +129,10 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
     let mut scenario_toml = None;
     let mut stats_entries = BTreeMap::new();
     let (mut run_facts, mut recorder_facts) = (BTreeMap::new(), BTreeMap::new());
-    let (mut world_ticks, mut truths, mut commands, mut measurements, mut statuses, mut reports, mut acks, mut graphs) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut world_ticks, mut truths, mut commands, mut measurements, mut statuses, mut reports, mut acks, mut graphs, mut decisions) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let mut incomplete = None;
     let mut saw_footer = false;
+    let mut has_decision_topic = false;
     let mut index = 0u64;
     for record in reader {
         let record = match record {
@@ -131,6 +144,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
         };
         match record {
             Record::Channel(c) => {
+                has_decision_topic |= channel_of_topic(&c.topic) == Some(ipc_types::Channel::BaseDecision);
                 topics.insert(c.id, c.topic);
             }
             Record::Message { header, data } => {
@@ -150,6 +164,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
                     C::FaultReport => decode(path, topic, index, &data, &mut reports)?,
                     C::FaultAck => decode(path, topic, index, &data, &mut acks)?,
                     C::DesiredGraph => decode(path, topic, index, &data, &mut graphs)?,
+                    C::BaseDecision => decode(path, topic, index, &data, &mut decisions)?,
                     // Never recorded (`channel_of_topic` covers the recorded channels only).
                     C::RecorderProgress => continue,
                 }
@@ -177,7 +192,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
         let st: ProcessStats = serde_json::from_str(&text).map_err(|e| ReplayError::BadStats { path: path.into(), process: process.clone(), message: e.to_string() })?;
         stats.push(st);
     }
-    Ok(Recording { scenario_toml, scenario, world_ticks, truths, commands, measurements, statuses, reports, acks, graphs, stats, run_facts, recorder_facts, incomplete })
+    Ok(Recording { scenario_toml, scenario, world_ticks, truths, commands, measurements, statuses, reports, acks, graphs, decisions, has_decision_topic, stats, run_facts, recorder_facts, incomplete })
 }
 
 /// The run's records rebuilt from a recording (see the module documentation for what each
@@ -215,154 +230,9 @@ pub fn records_from(rec: &Recording) -> RunRecords {
     RunRecords {
         world: world.into_values().collect(),
         agents: agents.into_iter().map(|m| m.into_values().collect()).collect(),
-        base: base_records(s, &rec.graphs, &rec.reports),
+        base: rec.base_records(),
         stats: rec.stats.clone(),
     }
-}
-
-/// The desired team one `DesiredGraph` describes (0-based).
-struct Team {
-    graph: Graph,
-    resources: Vec<SensorSet>,
-    alive: u128,
-    epoch: u64,
-    phase: String,
-    verdict: String,
-}
-
-fn team_of(g: &DesiredGraphJson, n: usize) -> Team {
-    let mut graph = Graph::empty(n).unwrap_or_else(|_| Graph::empty(0).expect("an empty graph"));
-    for [i, j] in &g.edges {
-        if (1..=n).contains(i) && (1..=n).contains(j) && i != j {
-            graph.add_edge(i - 1, j - 1);
-        }
-    }
-    let mut resources = vec![0; n];
-    for (r, sensors) in resources.iter_mut().zip(&g.resources) {
-        *r = sensors.iter().filter(|k| (1..=32).contains(*k)).fold(0, |m, k| m | 1 << (k - 1));
-    }
-    let alive = g.alive.iter().filter(|i| (1..=n).contains(*i)).fold(0u128, |m, i| m | 1u128 << (i - 1));
-    Team { graph, resources, alive, epoch: g.epoch, phase: g.phase.clone(), verdict: g.last_verdict.clone() }
-}
-
-fn ids(mask: u128) -> Vec<usize> {
-    bits(mask).map(|i| i + 1).collect()
-}
-
-fn one_based(edges: &[(usize, usize)]) -> Vec<[usize; 2]> {
-    edges.iter().map(|&(i, j)| [i + 1, j + 1]).collect()
-}
-
-/// `graph` without the edges of robots outside `alive` (the planner's starting graph).
-fn without_dead(graph: &Graph, alive: u128) -> Graph {
-    let mut g = graph.clone();
-    for (i, j) in graph.edges() {
-        if alive >> i & 1 == 0 || alive >> j & 1 == 0 {
-            g.remove_edge(i, j);
-        }
-    }
-    g
-}
-
-/// The base station's records derived from its desired-graph stream and the fault reports.
-pub fn base_records(s: &Scenario, graphs: &[DesiredGraphJson], reports: &[FaultReportJson]) -> Vec<BaseRecord> {
-    let n = s.robot_count();
-    let model = &s.team;
-    let mut detected: BTreeMap<(usize, usize), u64> = BTreeMap::new();
-    for r in reports {
-        if let (Some(robot), Some(sensor)) = (r.robot.checked_sub(1), r.sensor.checked_sub(1)) {
-            detected.entry((robot, sensor)).or_insert(r.detected_tick);
-        }
-    }
-    let everyone = team_model::graph::all_robots(n);
-    let mut prev = Team { graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive: everyone, epoch: 1, phase: PHASES[0].into(), verdict: VERDICTS[0].into() };
-    let mut assembling: Option<u64> = None;
-    let mut last_tick: Option<u64> = None;
-    let mut out = Vec::new();
-    for g in graphs {
-        let next = team_of(g, n);
-        // The graph in force before tick 0 (and a restarted station's first graph) is a starting
-        // point; a change it shows belongs to the last decided tick.
-        let Some(t) = g.decided_tick.or(last_tick) else {
-            prev = next;
-            continue;
-        };
-        last_tick = Some(t);
-        let (lost, rejoined) = (prev.alive & !next.alive, next.alive & !prev.alive);
-        let mut faults: Vec<(u64, usize, usize)> = Vec::new();
-        for (robot, (before, after)) in prev.resources.iter().zip(&next.resources).enumerate() {
-            for sensor in team_model::sensors::set_members(before & !after) {
-                faults.push((detected.get(&(robot, sensor)).copied().unwrap_or(t), robot, sensor));
-            }
-        }
-        faults.sort();
-        let (mut added, mut removed) = prev.graph.difference(&next.graph);
-        let mut epoch = prev.epoch;
-        if lost | rejoined != 0 {
-            let changed = lost | rejoined;
-            let own = |e: &(usize, usize)| faults.is_empty() || changed >> e.0 & 1 == 1 || changed >> e.1 & 1 == 1;
-            let (team_added, rest_added): (Vec<_>, Vec<_>) = added.into_iter().partition(own);
-            let (team_removed, rest_removed): (Vec<_>, Vec<_>) = removed.into_iter().partition(own);
-            (added, removed) = (rest_added, rest_removed);
-            epoch += 1;
-            if !team_added.is_empty() {
-                assembling = Some(epoch);
-            }
-            out.push(BaseRecord::TeamChanged { tick: t, lost: ids(lost), rejoined: ids(rejoined), added: one_based(&team_added), removed: one_based(&team_removed), epoch, alive: ids(next.alive) });
-        }
-        // The graph each fault is decided on: the previous one until a fault of the tick changes
-        // it (the first that leaves a robot without OHO, else the last), the tick's final one after.
-        let final_graph = without_dead(&next.graph, next.alive);
-        let mut graph_now = without_dead(&prev.graph, next.alive);
-        let mut changed = false;
-        let mut resources = prev.resources.clone();
-        for (k, &(tick, robot, sensor)) in faults.iter().enumerate() {
-            resources[robot] &= !(1 << sensor);
-            let last = k + 1 == faults.len();
-            let lost_oho: Vec<usize> = bits(next.alive).filter(|&i| i < n && !model.robot_oho(&graph_now, &resources, i)).map(|i| i + 1).collect();
-            let changer = !changed && (last || !lost_oho.is_empty());
-            let verdict = match (last, lost_oho.is_empty(), changer) {
-                (true, _, _) => next.verdict.clone(),
-                (false, true, _) => VERDICTS[1].to_string(),
-                (false, false, true) if !added.is_empty() => VERDICTS[2].to_string(),
-                (false, false, _) => VERDICTS[3].to_string(),
-            };
-            let (fault_added, fault_removed) = if changer && verdict != VERDICTS[3] { (one_based(&added), one_based(&removed)) } else { (vec![], vec![]) };
-            if changer {
-                changed = true;
-                graph_now = final_graph.clone();
-            }
-            epoch += 1;
-            if verdict == VERDICTS[2] {
-                assembling = Some(epoch);
-            }
-            out.push(BaseRecord::Fault {
-                tick,
-                robot: robot + 1,
-                sensor: sensor + 1,
-                verdict,
-                lost_oho,
-                added: fault_added,
-                removed: fault_removed,
-                // Wall-clock planning time is on no topic.
-                decision_ms: f64::NAN,
-                epoch,
-                decided_tick: t,
-                objective: base_station::planner::alive_objective(model, &graph_now, &resources, next.alive),
-            });
-        }
-        if next.phase == PHASES[2] && assembling.is_none() {
-            // Recorded from within an assembly (the recorder came late).
-            assembling = Some(next.epoch);
-        }
-        if next.phase == PHASES[0]
-            && let Some(epoch) = assembling.take()
-        {
-            out.push(BaseRecord::Assembled { epoch, tick: t });
-        }
-        prev = next;
-    }
-    out
 }
 
 /// Default output directory: `replay/` beside the recording.
@@ -396,6 +266,9 @@ pub fn run(args: &ReplayArgs) -> Result<String, ReplayError> {
     if let Some(why) = &rec.incomplete {
         line = format!("warning: {why}; replayed what it holds\n{line}");
     }
+    if let Some(why) = rec.missing_decisions() {
+        line = format!("warning: {why}\n{line}");
+    }
     Ok(line)
 }
 
@@ -404,109 +277,66 @@ mod tests {
     use super::*;
     use base_station::planner::Policy;
     use base_station::station::{Fault, StationCore};
+    use ipc_types::BaseDecision;
 
     fn paper() -> Scenario {
         crate::scenarios::load_scenario(None).unwrap()
     }
 
-    /// The base station's logic driven tick by tick, with the messages it publishes: the
-    /// reference the derivation must reproduce.
-    struct Station {
-        core: StationCore,
-        graphs: Vec<DesiredGraphJson>,
-        reports: Vec<FaultReportJson>,
-        records: Vec<BaseRecord>,
-    }
-
-    impl Station {
-        fn new(s: &Scenario) -> Self {
-            let core = StationCore::new(s, Policy::Exact);
-            let graphs = vec![DesiredGraphJson::from(&core.message(u64::MAX))];
-            Self { core, graphs, reports: vec![], records: vec![] }
+    fn recording(s: &Scenario, decisions: Vec<DecisionJson>) -> Recording {
+        Recording {
+            scenario_toml: String::new(),
+            scenario: s.clone(),
+            world_ticks: vec![],
+            truths: vec![],
+            commands: vec![],
+            measurements: vec![],
+            statuses: vec![],
+            reports: vec![],
+            acks: vec![],
+            graphs: vec![],
+            decisions,
+            has_decision_topic: true,
+            stats: vec![],
+            run_facts: BTreeMap::new(),
+            recorder_facts: BTreeMap::new(),
+            incomplete: None,
         }
-
-        /// One tick as the base station's loop runs it: team change, faults in order, assembly.
-        fn tick(&mut self, t: u64, team: Option<(u128, u128)>, faults: &[(u64, usize, usize)], poses: &[[f64; 3]]) {
-            if let Some((lost, rejoined)) = team {
-                self.records.extend(self.core.change_team(lost, rejoined, t, poses));
-            }
-            let mut faults = faults.to_vec();
-            faults.sort();
-            for &(detected_tick, robot, sensor) in &faults {
-                self.reports.push(FaultReportJson { robot: robot + 1, sensor: sensor + 1, detected_tick, report_id: 1 });
-                self.records.extend(self.core.decide(Fault { detected_tick, robot, sensor }, t, poses));
-            }
-            self.records.extend(self.core.check_assembly(t, poses));
-            self.graphs.push(DesiredGraphJson::from(&self.core.message(t)));
-        }
-
-        fn derived(&self, s: &Scenario) -> Vec<BaseRecord> {
-            let derived = base_records(s, &self.graphs, &self.reports);
-            for r in &derived {
-                if let BaseRecord::Fault { decision_ms, .. } = r {
-                    assert!(decision_ms.is_nan(), "decision_ms is not recoverable");
-                }
-            }
-            without_timing(derived)
-        }
-    }
-
-    fn without_timing(mut records: Vec<BaseRecord>) -> Vec<BaseRecord> {
-        for r in &mut records {
-            if let BaseRecord::Fault { decision_ms, .. } = r {
-                *decision_ms = 0.0;
-            }
-        }
-        records
-    }
-
-    /// Every robot within a few centimetres: every desired edge is realised.
-    fn clustered(n: usize) -> Vec<[f64; 3]> {
-        (0..n).map(|i| [0.02 * i as f64, 0.0, 0.0]).collect()
     }
 
     #[test]
-    fn the_papers_decisions_and_assemblies_are_derived_from_the_graph_stream() {
+    fn the_base_stations_records_come_back_exactly_from_its_decisions() {
+        // The paper's faults decided by the station's logic, sent and recorded as in a run.
         let s = paper();
-        let (start, together) = (s.initial_poses(), clustered(s.robot_count()));
-        let mut st = Station::new(&s);
+        let ctx = ipc_types::runtime::validation_context(&s).unwrap();
+        let mut st = StationCore::new(&s, Policy::Exact);
+        let together: Vec<[f64; 3]> = (0..s.robot_count()).map(|i| [0.02 * i as f64, 0.0, 0.0]).collect();
+        let mut records = Vec::new();
         for (tick, robot, sensor) in s.failures() {
-            st.tick(tick + 1, None, &[], &start);
-            st.tick(tick + 2, None, &[(tick, robot, sensor)], &start);
-            st.tick(tick + 3, None, &[], &start);
-            st.tick(tick + 40, None, &[], &together);
+            records.extend(st.decide(Fault { detected_tick: tick, robot, sensor }, tick + 2, &s.initial_poses()));
+            records.extend(st.check_assembly(tick + 40, &together));
         }
-        let expected = without_timing(st.records.clone());
-        assert_eq!(expected.iter().filter(|r| matches!(r, BaseRecord::Fault { .. })).count(), 6);
-        assert_eq!(expected.iter().filter(|r| matches!(r, BaseRecord::Assembled { .. })).count(), 3, "the three reconfigurations assemble");
-        assert_eq!(st.derived(&s), expected);
-    }
+        records.extend(st.change_team(1 << 1, 0, 500, &s.initial_poses()));
+        let sent: Vec<DecisionJson> = records.iter().enumerate().map(|(seq, r)| DecisionJson::new(&BaseDecision::from_record(seq as u64, r, &ctx).unwrap(), &ctx).unwrap()).collect();
+        let text: Vec<String> = sent.iter().map(|d| serde_json::to_string(d).unwrap()).collect();
+        let mut received: Vec<DecisionJson> = text.iter().map(|t| serde_json::from_str(t).unwrap()).collect();
+        // A restarted station sends the records of its predecessor again.
+        received.extend(received[..4].to_vec());
+        let rec = recording(&s, received);
+        assert_eq!(rec.base_records(), records, "every record, decision_ms included, once, in file order");
+        assert!(records.iter().any(|r| matches!(r, BaseRecord::TeamChanged { .. })) && records.iter().any(|r| matches!(r, BaseRecord::Assembled { .. })));
+        assert_eq!(rec.missing_decisions(), None);
+        let summary = crate::outputs::summarize(&s, &records_from(&rec));
+        assert_eq!(summary.faults.len(), 6);
 
-    #[test]
-    fn a_reconfiguration_and_a_benign_fault_in_one_tick_are_told_apart() {
-        let s = paper();
-        let f = s.failures();
-        let mut st = Station::new(&s);
-        st.tick(10, None, &[(f[0].0, f[0].1, f[0].2), (f[1].0, f[1].1, f[1].2)], &s.initial_poses());
-        let expected = without_timing(st.records.clone());
-        let verdicts: Vec<&str> = expected.iter().filter_map(|r| if let BaseRecord::Fault { verdict, .. } = r { Some(verdict.as_str()) } else { None }).collect();
-        assert_eq!(verdicts, ["reconfigured", "benign"]);
-        assert_eq!(st.derived(&s), expected);
-    }
-
-    #[test]
-    fn robots_lost_and_back_are_team_changes() {
-        let s = paper();
-        let poses = s.initial_poses();
-        let mut st = Station::new(&s);
-        st.tick(40, Some((1 << 1, 0)), &[], &poses);
-        st.tick(41, None, &[], &poses);
-        st.tick(90, Some((0, 1 << 1)), &[], &poses);
-        st.tick(130, None, &[], &clustered(s.robot_count()));
-        let expected = without_timing(st.records.clone());
-        assert_eq!(expected.iter().filter(|r| matches!(r, BaseRecord::TeamChanged { .. })).count(), 2);
-        assert!(matches!(expected.last(), Some(BaseRecord::Assembled { tick: 130, .. })), "the rejoined robot's new edges assemble: {expected:?}");
-        assert_eq!(st.derived(&s), expected);
+        let mut gap = recording(&s, sent.clone());
+        gap.decisions.remove(2);
+        assert!(gap.missing_decisions().is_some_and(|w| w.contains("[2]")), "{:?}", gap.missing_decisions());
+        assert_eq!(gap.base_records().len(), records.len() - 1);
+        let mut old = recording(&s, vec![]);
+        old.has_decision_topic = false;
+        assert!(old.missing_decisions().is_some_and(|w| w.contains("/base/decision")));
+        assert_eq!(recording(&s, vec![]).missing_decisions(), None, "a run without decisions");
     }
 
     #[test]
@@ -525,6 +355,8 @@ mod tests {
             reports: vec![],
             acks: vec![],
             graphs: vec![],
+            decisions: vec![],
+            has_decision_topic: true,
             stats: vec![],
             run_facts: BTreeMap::new(),
             recorder_facts: BTreeMap::new(),

@@ -236,7 +236,7 @@ pub fn final_line(s: &Summary, run_dir: &Path) -> String {
 
 /// What a run came to, in words: ticks, faults and their verdicts, OHO at the end.
 pub fn outcome(s: &Summary) -> String {
-    let reconf = s.faults.iter().filter(|f| f.verdict == "reconfigured").count();
+    let reconf = s.faults.iter().filter(|f| f.verdict == ipc_types::Verdict::Reconfigured).count();
     let assembled = s.faults.iter().filter(|f| f.assembled_tick.is_some()).count();
     format!(
         "{} ticks, {} faults ({} reconfigured, {} assembled), team OHO at the end: {}",

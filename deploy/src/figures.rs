@@ -575,7 +575,7 @@ impl Timeline {
             dt: s.file.team.time_step,
             end_tick,
             faults: summary.faults.iter().map(|f| f.tick).collect(),
-            reconfigurations: summary.faults.iter().filter(|f| f.verdict == "reconfigured").map(|f| (f.tick, f.assembled_tick.unwrap_or(end_tick).max(f.tick))).collect(),
+            reconfigurations: summary.faults.iter().filter(|f| f.verdict == ipc_types::Verdict::Reconfigured).map(|f| (f.tick, f.assembled_tick.unwrap_or(end_tick).max(f.tick))).collect(),
         }
     }
 

@@ -269,15 +269,6 @@ fn phase_name(p: Phase) -> &'static str {
     }
 }
 
-fn verdict_name(v: Verdict) -> &'static str {
-    match v {
-        Verdict::None => "none",
-        Verdict::Benign => "benign",
-        Verdict::Reconfigured => "reconfigured",
-        Verdict::Catastrophic => "catastrophic",
-    }
-}
-
 fn state_name(s: ProcessState) -> &'static str {
     match s {
         ProcessState::NotStarted => "not started",
@@ -446,7 +437,7 @@ impl LiveState {
                     .flat_map(|i| bits(cur.adjacency[i]).filter(move |&j| j > i).map(move |j| (i, j)))
                     .filter(|&(i, j)| i >= n || j >= n || adjacency[i] >> j & 1 == 0)
                     .collect();
-                let mut text = format!("epoch {}: {}", g.epoch, verdict_name(verdict));
+                let mut text = format!("epoch {}: {}", g.epoch, verdict.name());
                 if !parts.is_empty() {
                     text = format!("{} ⇒ {text}", parts.join(", "));
                 }
@@ -569,7 +560,7 @@ fn header_lines(s: &LiveState) -> Vec<Line<'static>> {
             Line::from(vec![
                 Span::raw("phase "),
                 Span::styled(phase_name(g.phase).to_uppercase(), phase_style(g.phase)),
-                Span::raw(format!("{since}   epoch {} ({} desired edges, decided {decided})   last verdict {}", g.epoch, g.edges, verdict_name(g.last_verdict))),
+                Span::raw(format!("{since}   epoch {} ({} desired edges, decided {decided})   last verdict {}", g.epoch, g.edges, g.last_verdict.name())),
             ])
         }
     };

@@ -3,6 +3,7 @@
 //! (the data behind the paper's Figs. 5–7). Pure functions of the records.
 
 use ipc_types::records::{data_path, read_jsonl, AgentRecord, BaseRecord, ProcessStats, RecordError, WorldRecord};
+use ipc_types::Verdict;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -19,7 +20,7 @@ pub struct FaultSummary {
     pub tick: u64,
     pub robot: usize,
     pub sensor: usize,
-    pub verdict: String,
+    pub verdict: Verdict,
     pub lost_oho: Vec<usize>,
     pub added: Vec<[usize; 2]>,
     pub removed: Vec<[usize; 2]>,
@@ -202,12 +203,12 @@ pub fn summarize(s: &Scenario, r: &RunRecords) -> Summary {
             team_changes.push(TeamChangeSummary { tick: *tick, lost: lost.clone(), rejoined: rejoined.clone(), added: added.clone(), removed: removed.clone(), epoch: *epoch });
         }
         if let BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, objective, .. } = b {
-            let assembled_tick = if verdict == "reconfigured" { assembled.iter().find(|(e, _)| e >= epoch).map(|(_, t)| *t) } else { None };
+            let assembled_tick = if *verdict == Verdict::Reconfigured { assembled.iter().find(|(e, _)| e >= epoch).map(|(_, t)| *t) } else { None };
             faults.push(FaultSummary {
                 tick: *tick,
                 robot: *robot,
                 sensor: *sensor,
-                verdict: verdict.clone(),
+                verdict: *verdict,
                 lost_oho: lost_oho.clone(),
                 added: added.clone(),
                 removed: removed.clone(),
@@ -335,7 +336,7 @@ mod tests {
             })
             .collect();
         let base = vec![
-            BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: "reconfigured".into(), lost_oho: vec![8], added: vec![[5, 8]], removed: vec![], decision_ms: 0.1, epoch: 2, decided_tick: 152, objective: Some(1.0) },
+            BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: Verdict::Reconfigured, lost_oho: vec![8], added: vec![[5, 8]], removed: vec![], decision_ms: 0.1, epoch: 2, decided_tick: 152, objective: Some(1.0) },
             BaseRecord::Assembled { epoch: 2, tick: 190 },
         ];
         let stats = vec![ProcessStats { process: "world".into(), invalid: 2, ..Default::default() }];

@@ -70,9 +70,9 @@ fn synthetic_run(s: &Scenario) -> RunRecords {
         })
         .collect();
     let base = vec![
-        BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: "reconfigured".into(), lost_oho: vec![8], added: vec![[4, 8]], removed: vec![], decision_ms: 0.2, epoch: 2, decided_tick: 152, objective: Some(19.0) },
+        BaseRecord::Fault { tick: 150, robot: 7, sensor: 4, verdict: ipc_types::Verdict::Reconfigured, lost_oho: vec![8], added: vec![[4, 8]], removed: vec![], decision_ms: 0.2, epoch: 2, decided_tick: 152, objective: Some(19.0) },
         BaseRecord::Assembled { epoch: 2, tick: 200 },
-        BaseRecord::Fault { tick: 250, robot: 9, sensor: 1, verdict: "benign".into(), lost_oho: vec![], added: vec![], removed: vec![], decision_ms: 0.1, epoch: 3, decided_tick: 252, objective: Some(19.5) },
+        BaseRecord::Fault { tick: 250, robot: 9, sensor: 1, verdict: ipc_types::Verdict::Benign, lost_oho: vec![], added: vec![], removed: vec![], decision_ms: 0.1, epoch: 3, decided_tick: 252, objective: Some(19.5) },
     ];
     RunRecords { world, agents, base, stats: vec![] }
 }
@@ -146,7 +146,7 @@ fn replaying_a_team_change_removes_then_adds_and_sets_the_alive_robots() {
     assert_eq!(team.alive, ((1 << 9) - 1) & !(1 << 2));
     // A corrupt record naming robots outside the team changes nothing instead of panicking.
     let before = team.clone();
-    team.apply(&BaseRecord::Fault { tick: 1, robot: 40, sensor: 0, verdict: "benign".into(), lost_oho: vec![], added: vec![[0, 3], [2, 99]], removed: vec![], decision_ms: 0.0, epoch: 3, decided_tick: 1, objective: None });
+    team.apply(&BaseRecord::Fault { tick: 1, robot: 40, sensor: 0, verdict: ipc_types::Verdict::Benign, lost_oho: vec![], added: vec![[0, 3], [2, 99]], removed: vec![], decision_ms: 0.0, epoch: 3, decided_tick: 1, objective: None });
     assert_eq!(team, before);
 }
 

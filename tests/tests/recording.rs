@@ -1,7 +1,8 @@
 //! The recorder and `resmon replay`: the paper run in lockstep leaves a `run.mcap` with one
 //! channel per topic and a JSON Schema each, holding every message the processes sent (counted
 //! against the processes' own record files), and replaying it alone reproduces the run's
-//! `summary.json` (all but the wall-clock `decision_ms`) and `timeseries.csv` byte for byte. An
+//! `summary.json` (the base station's decisions with their `decision_ms` included) and
+//! `timeseries.csv` byte for byte. An
 //! interrupted run still leaves a finished recording; files that are no recording are refused
 //! with a clear error.
 
@@ -15,7 +16,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-const TOPICS: [&str; 8] = ["/world/tick", "/world/truth", "/agent/command", "/agent/measurement", "/agent/status", "/base/fault_report", "/base/fault_ack", "/base/desired_graph"];
+const TOPICS: [&str; 9] = ["/world/tick", "/world/truth", "/agent/command", "/agent/measurement", "/agent/status", "/base/fault_report", "/base/fault_ack", "/base/desired_graph", "/base/decision"];
 
 /// Every message of a recording as (topic, log time, JSON), read with the MCAP crate alone.
 fn messages(bytes: &[u8]) -> Vec<(String, u64, Value)> {
@@ -112,6 +113,10 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     assert_eq!(reported, faults);
     assert_eq!(faults.len(), s.file.failures.len());
     assert_eq!(on("/base/fault_ack").count(), on("/base/fault_report").count());
+    // Every base-station record, as the station wrote it, numbered by its line.
+    let decisions: Vec<&Value> = on("/base/decision").map(|(_, v)| v).collect();
+    assert_eq!(decisions.iter().map(|d| &d["record"]).collect::<Vec<_>>(), base_records.iter().collect::<Vec<_>>());
+    assert!(decisions.iter().enumerate().all(|(i, d)| d["seq"] == i as u64));
 
     // The recording alone gives the same outputs.
     let rec = read_recording(&a.join("run.mcap")).unwrap();
@@ -120,11 +125,10 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     assert_eq!(rec.recorder_facts.get("ended_by").map(String::as_str), Some("final tick"));
     let line = replay_cli(&a.join("run.mcap"), &b);
     assert!(line.contains("resmon replay:") && line.contains(&format!("{ticks} ticks")), "{line}");
-    let replayed = common::read_json(&b.join("summary.json"));
-    for f in replayed["faults"].as_array().unwrap() {
-        assert!(f["decision_ms"].is_null(), "decision_ms is not recoverable and documented as null: {f}");
-    }
-    assert_eq!(common::without_timings(replayed), common::without_timings(run_summary));
+    assert!(!line.contains("warning"), "{line}");
+    // Byte for byte, the wall-clock decision_ms included.
+    assert_eq!(std::fs::read_to_string(b.join("summary.json")).unwrap(), std::fs::read_to_string(a.join("summary.json")).unwrap(), "summary.json differs");
+    assert!(run_summary["faults"].as_array().unwrap().iter().all(|f| f["decision_ms"].as_f64().is_some_and(|ms| ms > 0.0)), "{run_summary}");
     assert_eq!(std::fs::read(b.join("timeseries.csv")).unwrap(), std::fs::read(a.join("timeseries.csv")).unwrap(), "timeseries.csv differs");
     // ... and the same figures, pixel for pixel.
     let figures = |dir: &Path| -> Vec<(String, Vec<u8>)> {
