@@ -96,9 +96,9 @@ impl Recording {
 
     /// Why the base station's records replayed are not all it wrote, if they are not: positions
     /// of `base.jsonl` with no decision in the recording before the last one that has, or no
-    /// decision topic at all.
+    /// decision topic in a finished recording (a file cut short may end before it is declared).
     pub fn missing_decisions(&self) -> Option<String> {
-        if !self.has_decision_topic {
+        if !self.has_decision_topic && self.incomplete.is_none() {
             return Some(format!("the recording has no {} topic (an older recorder): the replayed summary lists no decisions", recorder::schema::topic(ipc_types::Channel::BaseDecision)));
         }
         let seqs: std::collections::BTreeSet<u64> = self.decisions.iter().map(|d| d.seq).collect();
@@ -336,6 +336,8 @@ mod tests {
         let mut old = recording(&s, vec![]);
         old.has_decision_topic = false;
         assert!(old.missing_decisions().is_some_and(|w| w.contains("/base/decision")));
+        old.incomplete = Some("cut short".into());
+        assert_eq!(old.missing_decisions(), None, "said once, by the incomplete recording's warning");
         assert_eq!(recording(&s, vec![]).missing_decisions(), None, "a run without decisions");
     }
 

@@ -304,7 +304,10 @@ fn a_recording_cut_short_replays_up_to_where_it_ends() {
     assert_eq!(full.truths.len(), 300);
     let dir = tempfile::tempdir().unwrap();
     let cut = dir.path().join("run.mcap");
-    std::fs::write(&cut, &whole[..whole.len() * 2 / 3]).unwrap();
+    // Two thirds into the data section: the summary section after it repeats every schema.
+    let footer = &whole[whole.len() - 28..];
+    let summary_start = u64::from_le_bytes(footer[..8].try_into().unwrap()) as usize;
+    std::fs::write(&cut, &whole[..summary_start * 2 / 3]).unwrap();
     let rec = read_recording(&cut).unwrap();
     assert!(rec.incomplete.as_deref().is_some_and(|w| w.contains("did not finish")), "{:?}", rec.incomplete);
     assert!(!rec.truths.is_empty() && rec.truths.len() < 300, "{} of 300 ticks", rec.truths.len());
