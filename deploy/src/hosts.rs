@@ -459,13 +459,13 @@ robots = [6, 7, 8, 9]
         assert_eq!(plan.specs[0].name, "tunnel-team-a");
         let args = &plan.specs[0].args;
         assert_eq!(args[..8], ["--zenoh-config", "zenoh.json5", "--iceoryx2-config", "config/iceoryx2.toml", "--poll-ms", "2", "--discovery-ms", "250"]);
-        // Woken by every event service the run's processes notify: 8 channels' events and the
+        // Woken by every event service the run's processes notify: 9 channels' events and the
         // 9 robots' measurement doorbells.
         let listened: Vec<&str> = args[8..].chunks(2).map(|pair| {
             assert_eq!(pair[0], "--listener");
             pair[1].as_str()
         }).collect();
-        assert_eq!(listened.len(), 8 + 9, "{listened:?}");
+        assert_eq!(listened.len(), 9 + 9, "{listened:?}");
         assert!(listened.contains(&"resmon/p1/recorder/progress/event"), "{listened:?}");
         assert!(listened.contains(&"resmon/p1/world/tick/event") && listened.contains(&"resmon/p1/agent/measurement/doorbell-8"), "{listened:?}");
         assert!(listened.iter().all(|l| l.starts_with("resmon/p1/")));
