@@ -43,7 +43,7 @@ impl StationCore {
             policy,
             resources: s.initial_resources.clone(),
             graph: s.initial_graph.clone(),
-            alive: if n >= 128 { u128::MAX } else { (1u128 << n) - 1 },
+            alive: team_model::graph::all_robots(n),
             epoch: 1,
             applied: BTreeSet::new(),
             assembling: None,

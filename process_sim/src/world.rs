@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use team_model::sensors::{set_members, SensorSet};
-use team_model::scenario::{ROBOTARIUM_MAX_ANGULAR_VELOCITY, ROBOTARIUM_MAX_LINEAR_VELOCITY};
+use team_model::scenario::{LeaderInput, ROBOTARIUM_MAX_ANGULAR_VELOCITY, ROBOTARIUM_MAX_LINEAR_VELOCITY};
 use team_model::Scenario;
 use thiserror::Error;
 
@@ -45,8 +45,7 @@ pub struct World {
     dt: f64,
     ad: DMatrix<f64>,
     bd: DMatrix<f64>,
-    input_amplitude: f64,
-    input_frequency: f64,
+    leader: LeaderInput,
     state: DVector<f64>,
     process_noise: Normal<f64>,
     measurement_noise: Normal<f64>,
@@ -69,8 +68,7 @@ impl World {
             dt,
             ad,
             bd,
-            input_amplitude: p.leader_input_amplitude,
-            input_frequency: p.leader_input_frequency,
+            leader: s.leader_input(),
             state: DVector::from_vec(s.initial_state.clone()),
             // Validated non-negative and finite, so Normal::new cannot fail; fall back to noiseless.
             process_noise: Normal::new(0.0, p.process_noise_std).unwrap_or(Normal::new(0.0, 0.0).expect("σ = 0")),
@@ -104,9 +102,9 @@ impl World {
         &self.healthy
     }
 
-    /// The leader's vertical speed u_e(t) = a·sin(ωt).
+    /// The leader's vertical speed u_e(t).
     pub fn leader_input(&self, t: f64) -> f64 {
-        self.input_amplitude * (self.input_frequency * t).sin()
+        self.leader.at(t)
     }
 
     /// Switches off every sensor whose scheduled failure tick has come.

@@ -117,8 +117,7 @@ pub struct AgentCore {
     delta: f64,
     dt: f64,
     meas_std: f64,
-    input_amplitude: f64,
-    input_frequency: f64,
+    leader: team_model::scenario::LeaderInput,
     model: TeamModel,
     kf: KalmanFilter,
     controller: FcbfController,
@@ -163,8 +162,7 @@ impl AgentCore {
             dt: t.time_step,
             // A noiseless scenario still needs a positive R for the filter.
             meas_std: p.measurement_noise_std.max(1e-6),
-            input_amplitude: p.leader_input_amplitude,
-            input_frequency: p.leader_input_frequency,
+            leader: s.leader_input(),
             model: s.team.clone(),
             kf,
             controller,
@@ -329,7 +327,7 @@ impl AgentCore {
         if let Some(prev) = self.last_tick {
             // Predict over every tick since the last one (one, unless ticks were missed).
             for k in prev..tick {
-                let u = DVector::from_element(1, self.input_amplitude * (self.input_frequency * k as f64 * self.dt).sin());
+                let u = DVector::from_element(1, self.leader.at(k as f64 * self.dt));
                 let _ = self.kf.predict(&u);
             }
         }

@@ -170,7 +170,25 @@ pub struct Scenario {
     pub drones: Option<usize>,
 }
 
+/// The leader's vertical speed u_e(t) = a·sin(ωt): the world drives the swarm with it and every
+/// robot's filter predicts with it (it is known to the team, as in the paper's experiment).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderInput {
+    pub amplitude: f64,
+    pub frequency: f64,
+}
+
+impl LeaderInput {
+    pub fn at(&self, t: f64) -> f64 {
+        self.amplitude * (self.frequency * t).sin()
+    }
+}
+
 impl Scenario {
+    pub fn leader_input(&self) -> LeaderInput {
+        LeaderInput { amplitude: self.file.process.leader_input_amplitude, frequency: self.file.process.leader_input_frequency }
+    }
+
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::single(&origin, "file", format!("cannot read: {e}")))?;

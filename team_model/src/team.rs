@@ -5,7 +5,7 @@
 //! Γ is held as one `SensorSet` per robot (row i of the binary resource matrix).
 
 use crate::gramian::observability_gramian;
-use crate::graph::Graph;
+use crate::graph::{all_robots, bits, Graph};
 use crate::linalg::{lambda_min, numerical_rank, stack_rows, trace_of_inverse, RANK_TOLERANCE};
 use crate::observability::is_observable;
 use crate::sensors::{set_members, SensorSet, MAX_SENSOR_TYPES};
@@ -188,15 +188,22 @@ impl TeamModel {
 
     /// J = (1/N) Σ_i trace(O_i⁻¹); `None` (infinite) when some O_i is singular.
     pub fn objective(&self, graph: &Graph, gamma: &[SensorSet]) -> Option<f64> {
-        let n = graph.n();
-        if n == 0 {
+        self.objective_over(graph, gamma, all_robots(graph.n()))
+    }
+
+    /// J over the robots of the mask `robots` (the alive ones, when robots are lost; dead robots
+    /// must have no edges); `None` if the mask is empty or one of them is not OHO.
+    pub fn objective_over(&self, graph: &Graph, gamma: &[SensorSet], robots: u128) -> Option<f64> {
+        let robots = robots & all_robots(graph.n());
+        let count = robots.count_ones();
+        if count == 0 {
             return None;
         }
         let mut sum = 0.0;
-        for i in 0..n {
+        for i in bits(robots) {
             sum += self.robot_trace_inverse(graph, gamma, i)?;
         }
-        Some(sum / n as f64)
+        Some(sum / count as f64)
     }
 
     /// range(Σ_{k∈set} Θ_k) = Σ_k range(Θ_k) = ℝⁿ, by the rank of the stacked subspace bases.

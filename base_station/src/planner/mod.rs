@@ -326,21 +326,6 @@ impl Decision {
     }
 }
 
-/// J over the alive robots of `graph` (dead robots must have no edges), `None` if some alive
-/// robot is not OHO.
-pub fn alive_objective(model: &TeamModel, graph: &Graph, gamma: &[SensorSet], alive: u128) -> Option<f64> {
-    let alive = alive & search::all_robots(graph.n());
-    let count = alive.count_ones();
-    if count == 0 {
-        return None;
-    }
-    let mut sum = 0.0;
-    for i in bits(alive) {
-        sum += model.robot_trace_inverse(graph, gamma, i)?;
-    }
-    Some(sum / count as f64)
-}
-
 /// Whether every alive robot is OHO in `graph` and the alive robots are connected.
 pub fn is_healthy(model: &TeamModel, graph: &Graph, gamma: &[SensorSet], alive: u128) -> bool {
     let alive = alive & search::all_robots(graph.n());
@@ -404,7 +389,7 @@ pub fn plan(req: &PlanRequest, policy: &Policy) -> Result<PlanOutcome, PlanError
     let oho = (0..graph.n()).map(|i| prep.is_alive(i) && req.model.robot_oho(&graph, req.resources, i)).collect();
     Ok(PlanOutcome {
         status: decision.status,
-        objective: alive_objective(req.model, &graph, req.resources, prep.alive),
+        objective: req.model.objective_over(&graph, req.resources, prep.alive),
         oho,
         added,
         removed,
