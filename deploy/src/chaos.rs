@@ -187,7 +187,7 @@ pub struct KillPlan {
     pub trigger: Trigger,
     /// How many times the target is killed (each time after it is back).
     pub kills: u32,
-    /// SIGSTOP duration (`agent-stop`).
+    /// Longest SIGSTOP (`agent-stop`): the agent is continued as soon as it is declared lost.
     pub stop_for: Duration,
     pub window: Window,
 }
@@ -453,7 +453,12 @@ impl Monitor {
             state.tick = Some(state.tick.map_or(t.tick, |old| old.max(t.tick)));
             state.finished |= t.flags & WORLD_TICK_FINAL != 0;
         });
-        self.graphs.drain(&self.ctx, |g| state.epoch = state.epoch.max(g.epoch));
+        self.graphs.drain(&self.ctx, |g| {
+            if g.epoch >= state.epoch {
+                state.alive = Some(g.alive);
+            }
+            state.epoch = state.epoch.max(g.epoch);
+        });
         self.statuses.drain(&self.ctx, |m| seen.statuses.push((m.robot, m.tick, m.epoch)));
         self.reports.drain(&self.ctx, |r| seen.reports.push((r.robot, r.sensor)));
         seen
@@ -465,6 +470,8 @@ impl Monitor {
 struct RunState {
     tick: Option<u64>,
     epoch: u64,
+    /// The alive robots of the newest desired graph.
+    alive: Option<u128>,
     finished: bool,
 }
 
@@ -604,7 +611,10 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
             stopped = Some((Instant::now(), pids));
         }
         if let Some((at, pids)) = &stopped {
-            if at.elapsed() >= plan.stop_for {
+            // Continued once declared lost: in lockstep the rest of the run may take less than
+            // a second once the world no longer waits for the stopped agent.
+            let declared_lost = state.alive.is_some_and(|alive| alive & (1u128 << (plan.targets[0] - 1)) == 0);
+            if declared_lost || at.elapsed() >= plan.stop_for {
                 for &p in pids {
                     send_signal(p, libc::SIGCONT);
                 }
