@@ -11,7 +11,7 @@
 //!   `decision_ms` included; one per position in the file, in file order.
 
 use crate::outputs::{write_outputs_from, RunRecords, Summary};
-use ipc_types::records::{AgentRecord, BaseRecord, ProcessStats, WorldRecord};
+use ipc_types::records::{AgentRecord, BaseRecord, ProcessStats, QpMode, WorldRecord};
 use recorder::json::*;
 use recorder::schema::channel_of_topic;
 use recorder::{RECORDER_METADATA, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA};
@@ -208,9 +208,9 @@ pub fn records_from(rec: &Recording) -> RunRecords {
     for st in &rec.statuses {
         let (Some(tick), Some(records)) = (st.tick, st.robot.checked_sub(1).and_then(|i| agents.get_mut(i))) else { continue };
         let qp_mode = match (st.qp_fallback, stopped.get(&(st.robot, tick))) {
-            (false, _) => "nominal",
-            (true, Some(true)) => "stopped",
-            (true, _) => "fcbf_slack",
+            (false, _) => QpMode::Nominal,
+            (true, Some(true)) => QpMode::Stopped,
+            (true, _) => QpMode::FcbfSlack,
         };
         records.insert(
             tick,
@@ -223,7 +223,7 @@ pub fn records_from(rec: &Recording) -> RunRecords {
                 lambda_min: st.lambda_min,
                 estimate: st.estimate.clone(),
                 neighbours_heard: st.neighbours_heard.clone(),
-                qp_mode: qp_mode.into(),
+                qp_mode,
             },
         );
     }
@@ -366,9 +366,9 @@ mod tests {
         };
         let r = records_from(&rec);
         assert_eq!(r.agents.len(), 9);
-        let modes: Vec<(u64, &str)> = r.agents[0].iter().map(|a| (a.tick, a.qp_mode.as_str())).collect();
+        let modes: Vec<(u64, QpMode)> = r.agents[0].iter().map(|a| (a.tick, a.qp_mode)).collect();
         // The hello is no record, a repeated tick keeps its later status, robot 99 is no robot.
-        assert_eq!(modes, [(0, "nominal"), (1, "stopped"), (2, "nominal")]);
+        assert_eq!(modes, [(0, QpMode::Nominal), (1, QpMode::Stopped), (2, QpMode::Nominal)]);
         assert!(r.agents[1..].iter().all(Vec::is_empty));
         assert_eq!((r.agents[0][0].robot, &r.agents[0][0].neighbours_heard), (1, &vec![2]));
     }

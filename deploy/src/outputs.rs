@@ -307,10 +307,11 @@ pub fn write_outputs_from(out_dir: &Path, s: &Scenario, records: &RunRecords) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_types::records::QpMode;
 
     #[test]
     fn a_tick_recorded_twice_keeps_its_later_record() {
-        let rec = |tick, epoch| AgentRecord { tick, robot: 1, epoch, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: vec![], neighbours_heard: vec![], qp_mode: "nominal".into() };
+        let rec = |tick, epoch| AgentRecord { tick, robot: 1, epoch, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: vec![], neighbours_heard: vec![], qp_mode: QpMode::Nominal };
         let kept = latest_per_tick(vec![rec(1, 1), rec(2, 1), rec(2, 2), rec(3, 2)]);
         assert_eq!(kept.iter().map(|r| (r.tick, r.epoch)).collect::<Vec<_>>(), [(1, 1), (2, 2), (3, 2)]);
     }
@@ -331,7 +332,7 @@ mod tests {
         let agents = (0..9)
             .map(|i| {
                 (0..300)
-                    .map(|t| AgentRecord { tick: t, robot: i + 1, epoch: 1, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: state.iter().map(|v| v + if t < 150 { 0.01 } else { 0.02 }).collect(), neighbours_heard: vec![], qp_mode: "nominal".into() })
+                    .map(|t| AgentRecord { tick: t, robot: i + 1, epoch: 1, healthy_sensors: vec![], oho: true, lambda_min: 0.1, estimate: state.iter().map(|v| v + if t < 150 { 0.01 } else { 0.02 }).collect(), neighbours_heard: vec![], qp_mode: QpMode::Nominal })
                     .collect()
             })
             .collect();

@@ -63,7 +63,7 @@ fn synthetic_run(s: &Scenario) -> RunRecords {
                         lambda_min: if blind(i, t) { 0.0 } else { 0.1 + 0.03 * i as f64 },
                         estimate: truth(t).iter().enumerate().map(|(k, v)| v + scale * offset(k / 3, k % 3)).collect(),
                         neighbours_heard: vec![],
-                        qp_mode: "nominal".into(),
+                        qp_mode: ipc_types::records::QpMode::Nominal,
                     }
                 })
                 .collect()

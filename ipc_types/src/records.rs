@@ -28,8 +28,19 @@ pub struct AgentRecord {
     pub lambda_min: f64,
     pub estimate: Vec<f64>,
     pub neighbours_heard: Vec<usize>,
-    /// "nominal", "fcbf_slack" or "stopped".
-    pub qp_mode: String,
+    pub qp_mode: QpMode,
+}
+
+/// How the agent's FCBF QP ended at a tick (recorded as "nominal", "fcbf_slack", "stopped").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpMode {
+    /// Every FCBF, safety, wall and speed row held.
+    Nominal,
+    /// The FCBF rows needed slack; the safety rows held.
+    FcbfSlack,
+    /// Even the relaxed QP failed: the robot was stopped.
+    Stopped,
 }
 
 /// One base-station event; its wire form, sent as it is written, is

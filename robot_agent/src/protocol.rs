@@ -7,7 +7,7 @@
 
 use crate::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use crate::controller::ControlMode;
-use ipc_types::records::AgentRecord;
+use ipc_types::records::{AgentRecord, QpMode};
 use ipc_types::runtime::{Mode, STARTUP_REPEAT};
 use ipc_types::validate::InvalidMessage;
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, RobotReadings, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
@@ -423,11 +423,10 @@ impl AgentProtocol {
             estimate: core.estimate().iter().cloned().collect(),
             neighbours_heard: bits(out.neighbours_heard).map(|j| j + 1).collect(),
             qp_mode: match out.mode {
-                ControlMode::Nominal => "nominal",
-                ControlMode::FcbfSlack => "fcbf_slack",
-                ControlMode::Stopped => "stopped",
-            }
-            .into(),
+                ControlMode::Nominal => QpMode::Nominal,
+                ControlMode::FcbfSlack => QpMode::FcbfSlack,
+                ControlMode::Stopped => QpMode::Stopped,
+            },
         }));
         self.outputs.push_back(Output::Command(VelocityCommand { robot: me as u32, tick: t, v: out.v, omega: out.omega, epoch: core.epoch() }));
         let status = &mut self.status;

@@ -288,13 +288,13 @@ fn a_tick_outputs_its_record_command_and_status_in_order_with_the_fused_view() {
     assert!(r.oho && r.lambda_min > 0.0, "robots 2, 7 and 8 together observe the process");
     assert_eq!(r.estimate, a.core().estimate().as_slice());
     assert_eq!(r.neighbours_heard, vec![1, 2, 7]);
-    assert!(["nominal", "fcbf_slack", "stopped"].contains(&r.qp_mode.as_str()));
+
     let Output::Command(c) = &out[2] else { unreachable!() };
     assert_eq!((c.robot, c.tick, c.epoch), (7, 4, 0));
     let st = a.status();
     assert_eq!((st.robot, st.tick, st.epoch, st.healthy_sensors, st.oho), (7, 4, 0, 1, 1));
     assert_eq!((st.lambda_min, st.neighbours_heard, st.estimate()), (r.lambda_min, mask(&[0, 1, 6]), r.estimate.as_slice()));
-    assert_eq!(st.qp_fallback == 0, r.qp_mode == "nominal");
+    assert_eq!(st.qp_fallback == 0, r.qp_mode == QpMode::Nominal);
     assert_eq!(a.deadline_misses(), 0);
 }
 
