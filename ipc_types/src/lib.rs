@@ -18,14 +18,11 @@ pub mod validate;
 #[cfg(test)]
 mod validate_tests;
 
-/// Most robots in a team (robot masks are `u128`).
-pub const MAX_ROBOTS: usize = 128;
-/// Most sensor types (a robot's sensor set is a `u32` mask, bit k = sensor k+1 in user terms).
-pub const MAX_SENSORS: usize = 32;
-/// Largest process state dimension.
-pub const MAX_STATE: usize = 64;
-/// Most measurement rows one robot produces per tick.
-pub const MAX_ROWS_PER_ROBOT: usize = 64;
+// The wire's capacities are the model's limits, which scenarios are validated against: most
+// robots (masks are `u128`), sensor types (a `u32` mask), state dimension, rows per robot.
+pub use team_model::graph::MAX_ROBOTS;
+pub use team_model::scenario::{MAX_ROWS_PER_ROBOT, MAX_STATE_DIM as MAX_STATE};
+pub use team_model::sensors::MAX_SENSOR_TYPES as MAX_SENSORS;
 /// Wire protocol version; part of every payload type name (`resmon::v1::…`).
 pub const PROTOCOL_VERSION: u32 = 1;
 

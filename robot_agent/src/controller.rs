@@ -77,7 +77,7 @@ impl Default for FcbfParams {
             barrier_gain: 100.0,
             v_max: ROBOTARIUM_MAX_LINEAR_VELOCITY,
             arena: Arena::ROBOTARIUM,
-            projection_distance: 0.05,
+            projection_distance: team_model::graph::ROBOT_REFERENCE_OFFSET,
             sensing_radius: f64::INFINITY,
             slack_weight: 1e4,
         }
