@@ -1,5 +1,6 @@
 //! The world: the quadrotor swarm, the ground robots' unicycle bodies, the simulated sensors
 //! with their failure schedule, and the tracking system.
 
+pub mod barrier;
 pub mod world;
 pub mod recorder_gate;

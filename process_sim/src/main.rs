@@ -7,6 +7,7 @@ use iceoryx2::prelude::*;
 use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
 use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
+use process_sim::barrier::TickBarrier;
 use process_sim::recorder_gate::RecorderGate;
 use process_sim::world::World;
 use std::process::ExitCode;
@@ -106,7 +107,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         tick_out.send(&msg)?;
         records.write(&WorldRecord { tick: t, time_s: world.time(), state: world.state().iter().cloned().collect(), poses: world.poses().to_vec() })?;
 
-        let mut answered = 0u128;
+        let mut barrier = TickBarrier::new(t);
         let tick_deadline = match shell.args.mode {
             Mode::Lockstep => Instant::now() + shell.deadline(),
             Mode::Realtime => started + period * (t as u32 + 1),
@@ -115,11 +116,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             // A restarted agent gets this tick from the history.
             let _ = tick_out.update_connections();
             commands.drain(&ctx, |c| {
-                if c.tick == t {
-                    answered |= 1u128 << c.robot;
-                }
-                // A late command of an earlier tick still beats the watchdog in realtime mode.
-                if c.tick <= t {
+                if barrier.command(c.robot, c.tick) {
                     let _ = world.command(c.robot as usize, c.tick, c.v, c.omega);
                 }
             });
@@ -128,25 +125,21 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 decided = Some(g.decided_tick);
             });
             recorder_progress.drain(&ctx, |p| recorder.receive(p, Some(t)));
-            shell.args.mode == Mode::Lockstep
-                && answered & alive == alive
-                // the graph in force at t+1, decided at t
-                && graph_covers_tick(decided, t + 1)
-                && recorder.allows(t + 1)
+            shell.args.mode == Mode::Lockstep && barrier.complete(alive, decided, recorder.allows(t + 1))
         })?;
         match end {
             WaitEnd::Terminate => break,
             WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
                 deadline_misses += 1;
-                if answered & alive != alive || !graph_covers_tick(decided, t + 1) {
-                    warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(alive & !answered), decided);
+                if barrier.missing(alive) != 0 || !graph_covers_tick(decided, t + 1) {
+                    warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(barrier.missing(alive)), decided);
                 }
                 if !recorder.allows(t + 1) {
                     warn!("tick {t}: deadline passed; the recorder has received ticks only up to {:?}; no longer waiting for it", recorder.waiting_for().and_then(|n| n.checked_sub(1)));
                     recorder.give_up();
                 }
             }
-            WaitEnd::Deadline if answered & alive != alive => late_ticks += 1,
+            WaitEnd::Deadline if barrier.missing(alive) != 0 => late_ticks += 1,
             _ => {}
         }
         tick_times_us.push(tick_started.elapsed().as_secs_f64() * 1e6);
