@@ -7,7 +7,7 @@
 //! frame (a crash mid-write) is dropped on open; a bad checksum elsewhere is an error naming its
 //! offset. `resmon journal DIR` prints it.
 
-use ipc_types::records::BaseRecord;
+use runtime::records::BaseRecord;
 use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Write};

@@ -1,9 +1,4 @@
-//! Fault handling, one-hop observability checks, the reconfiguration planners and the desired
-//! communication graph.
-pub mod sdp_relaxation;
-pub mod instances;
-pub mod planner;
-pub mod bench;
-pub mod station;
-pub mod study;
+//! The base station: fault handling, one-hop observability checks, the desired communication
+//! graph and its journal. The planning itself is the `planner` crate's.
 pub mod journal;
+pub mod station;

@@ -2,13 +2,15 @@
 //! `base_station::station::StationCore` speaking the protocol of docs/protocol.md.
 
 use base_station::journal::{Journal, JournalEntry};
-use base_station::planner::Policy;
+use planner::Policy;
 use base_station::station::{reports_in_hand, Fault, StationCore, StatusBoard};
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, BaseRecord, JsonlWriter, ProcessStats, RecordError, BASE_STATION_PROCESS};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace, STARTUP_REPEAT};
-use ipc_types::{AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, Inbox, Outbox, ValidationContext, WorldTick, WORLD_TICK_FINAL};
+use runtime::records::{data_path, BaseRecord, JsonlWriter, ProcessStats, RecordError, BASE_STATION_PROCESS};
+use runtime::shell::{init_logging, CommonArgs, Mode, ProcessShell};
+use runtime::wait::{WaitEnd, WaitPace, STARTUP_REPEAT};
+use ipc_types::{AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, ValidationContext, WorldTick, WORLD_TICK_FINAL};
+use runtime::{Inbox, Outbox};
 use std::process::ExitCode;
 use team_model::sensors::SensorSet;
 use std::time::{Duration, Instant};
@@ -36,7 +38,7 @@ const IDLE_WAIT: Duration = Duration::from_secs(1);
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    ipc_types::runtime::exit_code("base_station", run(&args))
+    runtime::shell::exit_code("base_station", run(&args))
 }
 
 fn bits_u32(mask: u128) -> Vec<u32> {
@@ -75,7 +77,7 @@ impl Records {
     /// Sends the `seq`-th record. The file is the record of the run: a record that fails to go
     /// out is logged, and the run goes on.
     fn send(&mut self, seq: u64, record: &BaseRecord) {
-        let sent = BaseDecision::from_record(seq, record, &self.ctx).map_err(|e| e.to_string()).and_then(|m| {
+        let sent = record.decision(seq, &self.ctx).map_err(|e| e.to_string()).and_then(|m| {
             // No wake-up: the recorder drains every channel with each world tick.
             self.out.send_without_waking(&m).map_err(|e| e.to_string())
         });
@@ -122,7 +124,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut pending_decisions = in_flight;
     // Journaled before recorded: restore the records a crash in between left out.
-    let recorded = if entries.is_empty() { Vec::new() } else { ipc_types::records::read_jsonl::<BaseRecord>(&records_path)? };
+    let recorded = if entries.is_empty() { Vec::new() } else { runtime::records::read_jsonl::<BaseRecord>(&records_path)? };
     let mut records = Records { file, out: decisions_out, ctx, count: recorded.len() as u64 };
     // The predecessor may have died between writing a record and sending it: all again.
     for (seq, r) in recorded.iter().enumerate() {

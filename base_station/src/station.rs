@@ -3,8 +3,8 @@
 //! poses, and the desired-graph message. The `base_station` process is a thin shell around it.
 
 use crate::journal::{JournalEntry, TeamState};
-use crate::planner::{plan, PlanRequest, PlanStatus, Policy};
-use ipc_types::records::BaseRecord;
+use planner::{plan, PlanRequest, PlanStatus, Policy};
+use runtime::records::BaseRecord;
 use ipc_types::{DesiredGraph, Phase, Verdict};
 use std::collections::BTreeSet;
 use team_model::graph::{distance, reference_point};
@@ -431,12 +431,12 @@ mod tests {
         assert_eq!(alive, vec![1, 3, 4, 5, 6, 7, 8, 9]);
         assert!(removed.iter().all(|e| e.contains(&2)) && removed.len() == s.initial_graph.degree(1), "every edge of robot 2 goes: {removed:?}");
         assert_eq!(st.graph().degree(1), 0);
-        assert!(crate::planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
+        assert!(planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
         assert!(st.change_team(1 << 1, 0, 41, &poses).is_none(), "already lost");
         let Some(BaseRecord::TeamChanged { rejoined, added, .. }) = st.change_team(0, 1 << 1, 90, &poses) else { panic!("no rejoin") };
         assert_eq!(rejoined, vec![2]);
         assert!(!added.is_empty() && st.graph().degree(1) > 0);
-        assert!(crate::planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
+        assert!(planner::is_healthy(&s.team, st.graph(), st.resources(), st.alive()));
     }
 
     #[test]

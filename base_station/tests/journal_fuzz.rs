@@ -9,7 +9,7 @@
 //!   restored state is the state without the duplicates.
 
 use base_station::journal::{read_journal, record_json, Journal, JournalEntry, JournalError, TeamState};
-use base_station::planner::Policy;
+use planner::Policy;
 use base_station::station::{Fault, StationCore};
 use proptest::prelude::*;
 use std::path::Path;
@@ -194,7 +194,7 @@ fn simulate(s: &Scenario, faults: usize, team_change: Option<usize>, assemble: b
         journal.push(JournalEntry::Decision { robot: robot as u32, sensor: sensor as u32, detected_tick: tick, state: st.team_state(tick + 1), record: record_json(&record) });
         if assemble {
             if let Some(record) = st.check_assembly(tick + 20, &clustered) {
-                let ipc_types::records::BaseRecord::Assembled { epoch, tick } = record else { panic!("not an assembly: {record:?}") };
+                let runtime::records::BaseRecord::Assembled { epoch, tick } = record else { panic!("not an assembly: {record:?}") };
                 journal.push(JournalEntry::Assembled { epoch, tick });
             }
         }

@@ -4,8 +4,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::records::BaseRecord;
-use crate::validate::{InvalidMessage, Validate, ValidationContext};
+use crate::error::InvalidMessage;
 use crate::{MAX_ROBOTS, MAX_ROWS_PER_ROBOT, MAX_STATE};
 
 /// Sensor readings of one robot in one tick: the rows of every sensor that produced data,
@@ -530,8 +529,8 @@ impl DecisionKind {
 
 /// One base-station decision: the content of one `base.jsonl` record, sent when the record is
 /// written (base -> recorder, tools). The fields a kind does not use are zero.
-/// [`BaseDecision::from_record`] and [`BaseDecision::record`] convert from and to the record
-/// exactly.
+/// The runtime's `BaseRecord::decision` and `BaseRecord::from_decision` convert from and to the
+/// record exactly.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("resmon::v1::BaseDecision")]
@@ -609,89 +608,6 @@ impl BaseDecision {
     pub fn kind(&self) -> Result<DecisionKind, InvalidEnumValue> {
         DecisionKind::try_from(self.kind)
     }
-
-    /// The message of `record`, the `seq`-th record of `base.jsonl`, in the run `ctx`. Fails on
-    /// a record no message can carry exactly: an id outside the run, robots or edges not in
-    /// ascending order (the station writes them sorted), a non-finite time.
-    pub fn from_record(seq: u64, record: &BaseRecord, ctx: &ValidationContext) -> Result<Self, InvalidMessage> {
-        let n = ctx.robot_count();
-        let mut m = Self::zeroed();
-        m.seq = seq;
-        m.robot_count = n;
-        match record {
-            BaseRecord::Fault { tick, robot, sensor, verdict, lost_oho, added, removed, decision_ms, epoch, decided_tick, objective } => {
-                m.kind = DecisionKind::Fault.into();
-                m.epoch = *epoch;
-                m.detected_tick = *tick;
-                m.decided_tick = *decided_tick;
-                m.robot = index_of_id("robot", *robot, n)?;
-                m.sensor = index_of_id("sensor", *sensor, ctx.sensor_count())?;
-                m.verdict = (*verdict).into();
-                // As base.jsonl holds it: JSON has no non-finite numbers, serde_json writes null.
-                if let Some(j) = objective.filter(|j| j.is_finite()) {
-                    (m.has_objective, m.objective) = (1, j);
-                }
-                m.decision_ms = *decision_ms;
-                m.lost_oho = robot_mask("lost_oho", lost_oho, n)?;
-                m.added = edge_rows("added", added, n)?;
-                m.removed = edge_rows("removed", removed, n)?;
-            }
-            BaseRecord::TeamChanged { tick, lost, rejoined, added, removed, epoch, alive } => {
-                m.kind = DecisionKind::TeamChanged.into();
-                m.epoch = *epoch;
-                m.decided_tick = *tick;
-                m.lost = robot_mask("lost", lost, n)?;
-                m.rejoined = robot_mask("rejoined", rejoined, n)?;
-                m.alive = robot_mask("alive", alive, n)?;
-                m.added = edge_rows("added", added, n)?;
-                m.removed = edge_rows("removed", removed, n)?;
-            }
-            BaseRecord::Assembled { epoch, tick } => {
-                m.kind = DecisionKind::Assembled.into();
-                m.epoch = *epoch;
-                m.assembled_tick = *tick;
-            }
-        }
-        m.validate(ctx)?;
-        Ok(m)
-    }
-
-    /// The `base.jsonl` record this message carries, if it is valid in the run `ctx`.
-    pub fn record(&self, ctx: &ValidationContext) -> Result<BaseRecord, InvalidMessage> {
-        self.validate(ctx)?;
-        let n = self.robot_count as usize;
-        let ids = |mask: u128| (0..n).filter(|&i| mask >> i & 1 == 1).map(|i| i + 1).collect::<Vec<_>>();
-        let edges = |rows: &[u128; MAX_ROBOTS]| {
-            (0..n).flat_map(|i| (i + 1..n).filter(move |&j| rows[i] >> j & 1 == 1).map(move |j| [i + 1, j + 1])).collect::<Vec<_>>()
-        };
-        // Validated: the kind and the verdict are known values.
-        let kind = self.kind().map_err(|e| InvalidMessage::InvalidEnum { field: "kind".into(), kind: e.kind, value: e.value })?;
-        Ok(match kind {
-            DecisionKind::Fault => BaseRecord::Fault {
-                tick: self.detected_tick,
-                robot: self.robot as usize + 1,
-                sensor: self.sensor as usize + 1,
-                verdict: Verdict::try_from(self.verdict).map_err(|e| InvalidMessage::InvalidEnum { field: "verdict".into(), kind: e.kind, value: e.value })?,
-                lost_oho: ids(self.lost_oho),
-                added: edges(&self.added),
-                removed: edges(&self.removed),
-                decision_ms: self.decision_ms,
-                epoch: self.epoch,
-                decided_tick: self.decided_tick,
-                objective: (self.has_objective == 1).then_some(self.objective),
-            },
-            DecisionKind::TeamChanged => BaseRecord::TeamChanged {
-                tick: self.decided_tick,
-                lost: ids(self.lost),
-                rejoined: ids(self.rejoined),
-                added: edges(&self.added),
-                removed: edges(&self.removed),
-                epoch: self.epoch,
-                alive: ids(self.alive),
-            },
-            DecisionKind::Assembled => BaseRecord::Assembled { epoch: self.epoch, tick: self.assembled_tick },
-        })
-    }
 }
 
 impl Default for BaseDecision {
@@ -700,44 +616,6 @@ impl Default for BaseDecision {
     }
 }
 
-/// The 0-based index of the 1-based id `id` of one of `count` robots or sensors.
-fn index_of_id(field: &str, id: usize, count: u32) -> Result<u32, InvalidMessage> {
-    if (1..=count as usize).contains(&id) {
-        Ok(id as u32 - 1)
-    } else {
-        Err(InvalidMessage::NotAnId { field: field.into(), value: id as u64, count })
-    }
-}
-
-/// The mask of a strictly ascending list of 1-based robot ids.
-fn robot_mask(field: &str, ids: &[usize], n: u32) -> Result<u128, InvalidMessage> {
-    let mut mask = 0u128;
-    for (k, &id) in ids.iter().enumerate() {
-        let i = index_of_id(&format!("{field}[{k}]"), id, n)?;
-        if mask >> i != 0 {
-            return Err(InvalidMessage::Unordered { field: field.into() });
-        }
-        mask |= 1 << i;
-    }
-    Ok(mask)
-}
-
-/// The neighbour bitsets of a list of edges [i, j] (1-based ids, i < j), strictly ascending.
-fn edge_rows(field: &str, edges: &[[usize; 2]], n: u32) -> Result<[u128; MAX_ROBOTS], InvalidMessage> {
-    let mut rows = [0u128; MAX_ROBOTS];
-    let mut previous = None;
-    for (k, &[a, b]) in edges.iter().enumerate() {
-        let i = index_of_id(&format!("{field}[{k}][0]"), a, n)? as usize;
-        let j = index_of_id(&format!("{field}[{k}][1]"), b, n)? as usize;
-        if i >= j || previous.is_some_and(|p| p >= (i, j)) {
-            return Err(InvalidMessage::Unordered { field: field.into() });
-        }
-        previous = Some((i, j));
-        rows[i] |= 1 << j;
-        rows[j] |= 1 << i;
-    }
-    Ok(rows)
-}
 
 /// One agent's state for supervisors, recorder and peers (agent -> everyone).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

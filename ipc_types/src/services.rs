@@ -295,7 +295,7 @@ impl ServiceNames {
 }
 
 /// How a run sizes its services.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QosProfile {
     /// Every process on one iceoryx2 domain: each service sized for its own role
@@ -312,12 +312,35 @@ pub enum QosProfile {
     Bridged,
 }
 
-impl std::fmt::Display for QosProfile {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
+impl QosProfile {
+    /// Every profile, in the order of their names.
+    pub const ALL: [QosProfile; 2] = [QosProfile::Local, QosProfile::Bridged];
+
+    /// The name of the profile on command lines and in files.
+    pub fn name(self) -> &'static str {
+        match self {
             QosProfile::Local => "local",
             QosProfile::Bridged => "bridged",
-        })
+        }
+    }
+}
+
+impl std::fmt::Display for QosProfile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no [`QosProfile`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown QoS profile {0:?} (expected local or bridged)")]
+pub struct UnknownQosProfile(pub String);
+
+impl std::str::FromStr for QosProfile {
+    type Err = UnknownQosProfile;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|q| q.name() == s).ok_or_else(|| UnknownQosProfile(s.into()))
     }
 }
 

@@ -4,9 +4,11 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
-use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
+use runtime::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
+use runtime::shell::{init_logging, CommonArgs, Mode, ProcessShell};
+use runtime::wait::{WaitEnd, WaitPace};
+use ipc_types::{AgentStatus, DesiredGraph, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
+use runtime::{Inbox, Outbox};
 use process_sim::barrier::TickBarrier;
 use process_sim::recorder_gate::RecorderGate;
 use process_sim::world::World;
@@ -28,7 +30,7 @@ struct Args {
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    ipc_types::runtime::exit_code("process_sim", run(&args))
+    runtime::shell::exit_code("process_sim", run(&args))
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {

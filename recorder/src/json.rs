@@ -3,11 +3,8 @@
 //! 1-based as in every other resmon file, enums by name. `resmon replay` reads the same types
 //! back, so writer and reader cannot disagree on a field.
 
-use ipc_types::records::BaseRecord;
-use ipc_types::{
-    AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, InvalidMessage, MAX_ROBOTS, Phase, SharedMeasurement,
-    ValidationContext, VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth,
-};
+use runtime::records::BaseRecord;
+use ipc_types::{AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, InvalidMessage, MAX_ROBOTS, Phase, SharedMeasurement, ValidationContext, VelocityCommand, Verdict, WORLD_TICK_FINAL, WorldTick, WorldTruth};
 use serde::{Deserialize, Serialize};
 
 /// Tick of a hello `AgentStatus` and of the first `DesiredGraph`: "before tick 0". Stored as
@@ -267,7 +264,7 @@ pub struct DecisionJson {
 impl DecisionJson {
     /// The JSON form of a decision valid in the run `ctx`.
     pub fn new(m: &BaseDecision, ctx: &ValidationContext) -> Result<Self, InvalidMessage> {
-        Ok(Self { seq: m.seq, record: m.record(ctx)? })
+        Ok(Self { seq: m.seq, record: BaseRecord::from_decision(m, ctx)? })
     }
 
     /// The tick the decision was taken at (a fault's `decided_tick`, not its detection).

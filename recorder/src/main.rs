@@ -6,9 +6,11 @@
 use clap::Parser;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::*;
-use ipc_types::records::{agent_process, data_path, own_resource_usage, ProcessStats, BASE_STATION_PROCESS, RECORDER_PROCESS, WORLD_PROCESS};
-use ipc_types::runtime::{CommonArgs, ProcessShell, STARTUP_REPEAT, WaitEnd, WaitPace, init_logging};
-use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, Inbox, InboxStats, Outbox, RecorderProgress, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
+use runtime::records::{agent_process, data_path, own_resource_usage, ProcessStats, BASE_STATION_PROCESS, RECORDER_PROCESS, WORLD_PROCESS};
+use runtime::shell::{CommonArgs, ProcessShell, init_logging};
+use runtime::wait::{STARTUP_REPEAT, WaitEnd, WaitPace};
+use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
+use runtime::{Inbox, InboxStats, Outbox, SenderInboxes};
 use recorder::gaps::StreamGaps;
 use recorder::json::*;
 use recorder::schema::topic;
@@ -46,7 +48,7 @@ type FileWriter = RecordingWriter<BufWriter<File>>;
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    ipc_types::runtime::exit_code("recorder", run(&args))
+    runtime::shell::exit_code("recorder", run(&args))
 }
 
 /// Everything the receiving side counts.
@@ -84,7 +86,7 @@ struct Inboxes {
 }
 
 impl Inboxes {
-    fn open(shell: &ProcessShell) -> Result<Self, ipc_types::IpcError> {
+    fn open(shell: &ProcessShell) -> Result<Self, runtime::IpcError> {
         let (node, names, ctx) = (&shell.node, &shell.names, &shell.ctx);
         Ok(Self {
             ticks: Inbox::create(node, names, ctx)?,

@@ -353,14 +353,14 @@ pub(crate) mod tests {
 
     /// A decision of each kind, from messages, in a run of 3 robots and 4 sensors.
     pub(crate) fn decisions() -> Vec<DecisionJson> {
-        use ipc_types::records::BaseRecord;
+        use runtime::records::BaseRecord;
         let ctx = ValidationContext::new(3, 4, 6, 8).unwrap();
         let records = [
             BaseRecord::Fault { tick: 150, robot: 2, sensor: 4, verdict: Verdict::Reconfigured, lost_oho: vec![3], added: vec![[1, 3]], removed: vec![], decision_ms: 0.25, epoch: 2, decided_tick: 152, objective: None },
             BaseRecord::TeamChanged { tick: 40, lost: vec![2], rejoined: vec![], added: vec![[1, 3]], removed: vec![[1, 2]], epoch: 3, alive: vec![1, 3] },
             BaseRecord::Assembled { epoch: 2, tick: 190 },
         ];
-        records.iter().enumerate().map(|(seq, r)| DecisionJson::new(&BaseDecision::from_record(seq as u64, r, &ctx).unwrap(), &ctx).unwrap()).collect()
+        records.iter().enumerate().map(|(seq, r)| DecisionJson::new(&r.decision(seq as u64, &ctx).unwrap(), &ctx).unwrap()).collect()
     }
 
     #[test]

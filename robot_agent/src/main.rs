@@ -3,9 +3,11 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{agent_process, data_path, AgentRecord, JsonlWriter, ProcessStats};
-use ipc_types::runtime::{init_logging, CommonArgs, ProcessShell, WaitEnd, WaitPace};
-use ipc_types::{AgentStatus, DesiredGraph, Doorbell, FaultAck, FaultReport, Inbox, Outbox, SenderInboxes, SharedMeasurement, VelocityCommand, WorldTick};
+use runtime::records::{agent_process, data_path, AgentRecord, JsonlWriter, ProcessStats};
+use runtime::shell::{init_logging, CommonArgs, ProcessShell};
+use runtime::wait::{WaitEnd, WaitPace};
+use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, SharedMeasurement, VelocityCommand, WorldTick};
+use runtime::{Doorbell, Inbox, Outbox, SenderInboxes};
 use robot_agent::agent::{AgentCore, AgentState};
 use robot_agent::protocol::{restore, AgentConfig, AgentProtocol, Output, Saved, Waiting};
 use std::path::{Path, PathBuf};
@@ -26,7 +28,7 @@ struct Args {
 fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
-    ipc_types::runtime::exit_code(&format!("robot_agent {}", args.robot), run(&args))
+    runtime::shell::exit_code(&format!("robot_agent {}", args.robot), run(&args))
 }
 
 /// Where the agent's outputs go.
@@ -133,7 +135,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         carry_out(&mut agent, &mut out)?;
     }
     out.records.flush()?;
-    let loop_cpu_ms = out.cpu_ms_at_first_tick.map(|at_start| ipc_types::records::own_resource_usage().0 - at_start);
+    let loop_cpu_ms = out.cpu_ms_at_first_tick.map(|at_start| runtime::records::own_resource_usage().0 - at_start);
     let (deadline_misses, qp_fallbacks) = (agent.deadline_misses(), agent.core().qp_fallbacks());
     let mut stats = ProcessStats { process: agent_process(robot), deadline_misses, qp_fallbacks, loop_cpu_ms, ..Default::default() };
     for st in [ticks_in.stats(), shares_in.stats(), doorbell.stats(), graphs_in.stats(), acks_in.stats()] {
@@ -148,7 +150,7 @@ fn carry_out(agent: &mut AgentProtocol, out: &mut Outlets) -> Result<(), Box<dyn
     while let Some(o) = agent.poll_output() {
         match o {
             Output::Share { to } => {
-                out.cpu_ms_at_first_tick.get_or_insert_with(|| ipc_types::records::own_resource_usage().0);
+                out.cpu_ms_at_first_tick.get_or_insert_with(|| runtime::records::own_resource_usage().0);
                 out.share.send_to(agent.share(), to).map(drop)?
             }
             Output::ShareAgain { to } => {
@@ -169,7 +171,7 @@ fn restore_after_restart(core: &mut AgentCore, records: &Path, state: &Path) {
     let state_text = std::fs::read_to_string(state).ok();
     let saved = Saved {
         state: state_text.and_then(|text| serde_json::from_str::<AgentState>(&text).map_err(|e| warn!("cannot read {}: {e}; starting fresh", state.display())).ok()),
-        last_record: ipc_types::records::read_last_jsonl::<AgentRecord>(records).ok().flatten(),
+        last_record: runtime::records::read_last_jsonl::<AgentRecord>(records).ok().flatten(),
     };
     let restored = restore(core, &saved);
     match (restored.state, &saved.state) {

@@ -7,8 +7,9 @@
 
 use crate::agent::{AgentCore, AgentState, GraphInForce, Rows};
 use crate::controller::ControlMode;
-use ipc_types::records::{AgentRecord, QpMode};
-use ipc_types::runtime::{Mode, STARTUP_REPEAT};
+use runtime::records::{AgentRecord, QpMode};
+use runtime::shell::Mode;
+use runtime::wait::STARTUP_REPEAT;
 use ipc_types::validate::InvalidMessage;
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, RobotReadings, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
 use std::collections::{BTreeMap, VecDeque};

@@ -3,8 +3,7 @@
 use nalgebra::DMatrix;
 use thiserror::Error;
 
-/// Team size limit of the graph representation (one u128 bitset per robot).
-pub const MAX_ROBOTS: usize = 128;
+pub use capacities::MAX_ROBOTS;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum GraphError {

@@ -13,10 +13,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
 
-/// Largest process state the runtime's fixed-capacity messages carry.
-pub const MAX_STATE_DIM: usize = 64;
-/// Most measurement rows one robot may produce per tick (all its sensors together).
-pub const MAX_ROWS_PER_ROBOT: usize = 64;
+pub use capacities::{MAX_ROWS_PER_ROBOT, MAX_STATE_DIM};
 /// The Robotarium arena [x_min, x_max, y_min, y_max] in metres.
 pub const ROBOTARIUM_ARENA: [f64; 4] = [-1.6, 1.6, -1.0, 1.0];
 /// Robotarium linear speed limit (m/s): the controller's bound and the simulated bodies' clamp.

@@ -13,8 +13,7 @@ pub const PAPER_REDUCED_ROWS: [[f64; 3]; 5] = [
     [0.5, 0.0, 1.0],
 ];
 
-/// At most this many sensor types, so that a set of them fits a `SensorSet` bitmask.
-pub const MAX_SENSOR_TYPES: usize = 32;
+pub use capacities::MAX_SENSOR_TYPES;
 
 /// A set of sensor types as a bitmask: bit k is sensor k (0-based; sensor k+1 for users).
 pub type SensorSet = u32;

@@ -63,8 +63,6 @@ fn config(cases: u32) -> ProptestConfig {
 // ---------------------------------------------------------------------------------------------
 // Paths into a TOML document
 
-#[path = "support/toml_paths.rs"]
-mod toml_paths;
 use toml_paths::{all_paths, get_mut, remove, Seg};
 
 type Path = Vec<Seg>;

@@ -2,7 +2,7 @@
 //! test isolates itself under a unique service prefix and cleans up every process it starts
 //! (and the run's shared-memory files), also when it fails.
 
-use deploy::procs::RunChild;
+use runner::files::RunChild;
 use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -29,9 +29,9 @@ pub fn unique_prefix(tag: &str) -> String {
     format!("t{tag}{}x{}x{}", std::process::id(), COUNTER.fetch_add(1, Ordering::SeqCst), nanos)
 }
 
-pub use deploy::procs::{pid_alive, run_files};
+pub use {supervisor::procs::pid_alive, runner::files::run_files};
 
-/// A `resmon run` child (see [`deploy::procs::RunChild`]): dropping it kills its process group
+/// A `resmon run` child (see [`runner::files::RunChild`]): dropping it kills its process group
 /// and removes the run's shared-memory files, so a failing test leaves nothing behind.
 pub struct ResmonRun(RunChild);
 
@@ -56,7 +56,7 @@ impl std::ops::Deref for ResmonRun {
 
 /// Pids of the processes whose command line contains `needle` (e.g. a run's prefix).
 pub fn pids_with_arg(needle: &str) -> Vec<i32> {
-    deploy::procs::pids_with_args(&[needle])
+    supervisor::procs::pids_with_args(&[needle])
 }
 
 /// Sends `signal` to a process.

@@ -2,9 +2,9 @@
 //! reconfiguration windows, and one run of every other kind (two agents at once, an agent killed
 //! until its restart budget is exhausted, an agent stopped past the lost-robot grace period,
 //! the base station killed mid-plan and while fault reports arrive). Every run is checked against
-//! the undisturbed reference run by `deploy::chaos` (see its module docs for the assertions).
+//! the undisturbed reference run by `chaos` (see its module docs for the assertions).
 
-use deploy::chaos::{self, ChaosArgs, KillKind};
+use chaos::{self, ChaosArgs, KillKind};
 use resmon_tests::bin_dir;
 
 #[test]

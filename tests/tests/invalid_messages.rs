@@ -4,7 +4,8 @@
 mod common;
 
 use iceoryx2::prelude::*;
-use ipc_types::{iceoryx2_config, open_event, open_publish_subscribe, pubsub_qos, event_qos, Channel, DesiredGraph, FaultReport, RecorderProgress, ServiceNames, VelocityCommand};
+use ipc_types::{iceoryx2_config, pubsub_qos, event_qos, Channel, DesiredGraph, FaultReport, RecorderProgress, ServiceNames, VelocityCommand};
+use runtime::{open_event, open_publish_subscribe};
 use resmon_tests::ResmonRun;
 use std::time::{Duration, Instant};
 

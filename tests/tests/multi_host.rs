@@ -5,7 +5,7 @@
 
 mod common;
 
-use deploy::procs::RunChild;
+use runner::files::RunChild;
 use resmon_tests::{binary, unique_prefix, ResmonRun};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -32,7 +32,7 @@ fn leftovers_of(pid: u32) -> Vec<String> {
 struct SweepOnDrop;
 impl Drop for SweepOnDrop {
     fn drop(&mut self) {
-        let _ = deploy::netns::sweep_stale();
+        let _ = hosts::netns::sweep_stale();
     }
 }
 

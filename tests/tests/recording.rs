@@ -8,7 +8,7 @@
 
 mod common;
 
-use deploy::cmd_replay::{self, mcap, read_recording, recorder, ReplayError};
+use reports::replay::{self, mcap, read_recording, recorder, ReplayError};
 use resmon_tests::{binary, pids_with_arg, run_files, signal, wait_for_ticks, world_ticks_so_far, ResmonRun};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -173,7 +173,7 @@ fn an_interrupted_run_still_leaves_a_finished_recording() {
 
 /// The embedded launch file, written into `dir` with the world's lockstep deadline set.
 fn launch_with_world_deadline(dir: &Path, deadline_ms: u64) -> std::path::PathBuf {
-    let text = deploy::launch::with_appended_args(deploy::cmd_run::DEFAULT_LAUNCH_TOML, |name| name == "world", &["--deadline-ms".into(), deadline_ms.to_string()]).unwrap();
+    let text = supervisor::launch::with_appended_args(runner::DEFAULT_LAUNCH_TOML, |name| name == "world", &["--deadline-ms".into(), deadline_ms.to_string()]).unwrap();
     let path = dir.join("launch.toml");
     std::fs::write(&path, text).unwrap();
     path
@@ -314,7 +314,7 @@ fn a_recording_cut_short_replays_up_to_where_it_ends() {
     assert!(rec.truths.iter().enumerate().all(|(t, m)| m.tick == t as u64), "the ticks before the cut, in order");
     // And the command writes outputs from it, saying it is incomplete.
     let out = dir.path().join("out");
-    let line = cmd_replay::run(&cmd_replay::ReplayArgs { recording: cut, out: Some(out.clone()) }).unwrap();
+    let line = replay::run(&replay::ReplayArgs { recording: cut, out: Some(out.clone()) }).unwrap();
     assert!(line.starts_with("warning: the recording"), "{line}");
     let summary = common::read_json(&out.join("summary.json"));
     // A world record needs the tick's truth and poses; the cut may fall between the two.

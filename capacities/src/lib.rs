@@ -1,0 +1,12 @@
+//! The fixed capacities of resmon, in one place for the model (which validates scenarios against
+//! them) and the wire (whose `#[repr(C)]` arrays they size). No dependencies, so that neither
+//! the mathematics nor the wire types need the other to agree on them.
+
+/// Most robots in a team: a graph row and a set of robots are one `u128` bitset.
+pub const MAX_ROBOTS: usize = 128;
+/// Most sensor types in a catalogue, so that a set of them fits a `u32` bitmask.
+pub const MAX_SENSOR_TYPES: usize = 32;
+/// Largest exogenous-process state a message carries.
+pub const MAX_STATE_DIM: usize = 64;
+/// Most measurement rows one robot may produce per tick (all its sensors together).
+pub const MAX_ROWS_PER_ROBOT: usize = 64;

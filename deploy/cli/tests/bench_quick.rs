@@ -1,0 +1,185 @@
+//! The `--quick` benchmarks, as CI runs them: nothing about speed is asserted, only that every
+//! figure is produced and finite, the files have their documented headers, and nothing is left
+//! behind in shared memory. Needs process_sim, robot_agent and base_station built in the same
+//! profile as this test (`cargo build --workspace --bins`).
+
+use bench::{control_loop, ipc, IpcBenchArgs, LoopBenchArgs};
+
+// The `cargo bench` targets, compiled here so that `cargo test` notices when they stop building
+// (CI does not build benches: that is a second, optimised build of every dependency).
+#[allow(dead_code)]
+#[path = "../benches/control_loop.rs"]
+mod control_loop_bench_target;
+#[allow(dead_code)]
+#[path = "../benches/ipc.rs"]
+mod ipc_bench_target;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The benchmarks pin threads and load both cores: never run two at once.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn bin_dir_of(exe: &str) -> PathBuf {
+    Path::new(exe).parent().expect("binary directory").to_path_buf()
+}
+
+/// Files under /dev/shm and /tmp/iceoryx2 of this process's benchmark prefixes
+/// (`b<tag>r<pid>x…`, see `PrefixGuard`).
+fn leftover_files() -> Vec<PathBuf> {
+    let pid = std::process::id();
+    let ours: Vec<String> = ["ipc", "loop", "pieces"].iter().map(|t| format!("rsm.b{t}r{pid}x")).collect();
+    let mut found = Vec::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if ours.iter().any(|o| e.file_name().to_string_lossy().starts_with(o.as_str())) {
+                found.push(p);
+            }
+        }
+    }
+    found
+}
+
+fn png_ok(path: &Path) -> bool {
+    std::fs::read(path).ok().and_then(|b| reports::plotting::png_size(&b)).is_some_and(|(w, h)| w > 0 && h > 0)
+}
+
+#[test]
+fn quick_ipc_benchmark_produces_every_figure() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let args = IpcBenchArgs { quick: true, out: Some(out.path().to_path_buf()), iterations: None, no_pin: false, same_cpu: false, bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon_bench_peer"))), cpu_latency: Default::default() };
+    let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
+    println!("{}", report.table);
+
+    // Every payload × {iceoryx2, uds} × {poll, block}, each with every percentile finite and ordered.
+    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 4);
+    for r in &report.rows {
+        for p in [&r.round_trip, &r.one_way] {
+            assert_eq!(p.count, ipc::QUICK_ITERATIONS, "{r:?}");
+            assert!(p.is_finite() && p.p50 > 0.0, "{r:?}");
+            assert!(p.p50 <= p.p90 && p.p90 <= p.p99 && p.p99 <= p.p999 && p.p999 <= p.max, "{r:?}");
+        }
+        // The peer's receive stamp lies inside the round trip.
+        assert!(r.one_way.p50 <= r.round_trip.max, "{r:?}");
+    }
+    let csv = std::fs::read_to_string(out.path().join("ipc.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns"));
+    assert_eq!(lines.clone().count(), report.rows.len());
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), 8, "{line}");
+        assert!(["iceoryx2", "uds"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+    }
+    assert!(out.path().join("ipc_one_way.csv").exists());
+    assert!(png_ok(&out.path().join("ipc.png")));
+    // The table names the machine, the placement and a ratio for every payload.
+    assert!(report.table.contains("machine:") && report.table.contains("placement:") && report.table.contains("SCHED_"), "{}", report.table);
+    assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
+    for k in ipc::PayloadKind::ALL {
+        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
+        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Block, k).is_some_and(f64::is_finite));
+    }
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn quick_loop_benchmark_produces_every_figure() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    // The paper's three-host layout (its tunnel, resmon_tunnel, is in the binary directory).
+    let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/hosts-paper.toml");
+    let args = LoopBenchArgs {
+        quick: true,
+        out: Some(out.path().to_path_buf()),
+        robots: Vec::new(),
+        ticks: None,
+        realtime_ticks: None,
+        piece_iterations: None,
+        bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
+        cpu_latency: Default::default(),
+        hosts: Some(layout),
+        spin_us: None,
+    };
+    let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
+    println!("{}", report.table);
+
+    assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
+    assert!(report.table.contains("waits spin before blocking (single host): 50 µs (the processes' default)"), "{}", report.table);
+    let modes: Vec<(usize, &str)> = report.rows.iter().map(|r| (r.robots, r.mode)).collect();
+    assert_eq!(modes, vec![(9, "lockstep"), (9, "realtime"), (9, "lockstep-hosts"), (9, "realtime-hosts")]);
+    for r in &report.rows {
+        let expected_ticks = if r.mode.starts_with("lockstep") { control_loop::QUICK_TICKS } else { control_loop::QUICK_REALTIME_TICKS };
+        assert_eq!(r.ticks, expected_ticks, "{r:?}");
+        for v in [r.ticks_per_s, r.p50_us, r.p90_us, r.p99_us, r.max_us, r.cpu_us_per_agent_tick, r.agent_cpu_share] {
+            assert!(v.is_finite() && v > 0.0, "{r:?}");
+        }
+        assert!(r.p50_us <= r.p90_us && r.p90_us <= r.p99_us && r.p99_us <= r.max_us, "{r:?}");
+        assert!(r.cpu_excludes_startup, "the agents' CPU at readiness was not sampled: {r:?}");
+        if r.mode.ends_with("-hosts") {
+            continue; // their shared memory is in the hosts' namespaces
+        }
+        let m = &r.memory;
+        assert!(m.world_rss_kib > 0 && m.agent_rss_kib > 0 && m.base_rss_kib > 0 && m.shm_bytes > 0, "{r:?}");
+        assert!(m.shm_allocated_bytes > 0, "{r:?}");
+    }
+    // Seven figures per team size: world, two fan-outs, KF, QP, finish_tick, row count.
+    assert_eq!(report.pieces.len(), 7);
+    assert!(report.pieces.iter().all(|p| p.robots == 9 && p.p50_us.is_finite() && p.p90_us.is_finite() && p.mean_us.is_finite()));
+    let csv = std::fs::read_to_string(out.path().join("loop.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick"));
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), 6, "{line}");
+        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+    }
+    assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
+    assert!(png_ok(&out.path().join("loop.png")));
+    assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
+    assert!(report.table.contains("late ticks") && report.table.contains("realtime-hosts"), "{}", report.table);
+    assert_eq!(csv.lines().count(), 5, "header and four runs: {csv}");
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let args = LoopBenchArgs {
+        quick: true,
+        out: Some(out.path().to_path_buf()),
+        robots: vec![3],
+        ticks: Some(20),
+        realtime_ticks: Some(3),
+        piece_iterations: Some(1),
+        bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))),
+        cpu_latency: Default::default(),
+        hosts: None,
+        spin_us: Some(0),
+    };
+    let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --spin-us 0 failed: {e}"));
+    assert!(report.table.contains("waits spin before blocking (single host): 0 µs (--spin-us)"), "{}", report.table);
+    assert_eq!(report.rows.iter().map(|r| (r.robots, r.mode, r.ticks)).collect::<Vec<_>>(), [(3, "lockstep", 20), (3, "realtime", 3)]);
+    let launch = supervisor::launch::LaunchFile::load(out.path().join("launch-spin-0us.toml")).unwrap();
+    let names: Vec<&str> = launch.processes.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["world", "recorder", "agent-{robot}", "base_station"]);
+    for p in &launch.processes {
+        assert_eq!(p.args[p.args.len() - 2..], ["--spin-us", "0"], "{}", p.name);
+    }
+    // Every process took the argument: each ran its ticks and wrote its stats.
+    for process in ["world", "base_station", "agent-1", "agent-2", "agent-3"] {
+        assert!(out.path().join(format!("run-lockstep-3/data/{process}.stats.json")).is_file(), "{process}");
+    }
+
+    let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/hosts-paper.toml")), ..args };
+    let e = control_loop::run(&with_hosts).unwrap_err().to_string();
+    assert!(e.contains("--spin-us") && e.contains("--hosts"), "{e}");
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}

@@ -1,0 +1,61 @@
+//! Finding and signalling processes from outside (chaos runs, tests).
+
+/// Pids of the processes whose command line contains every one of `args` as whole arguments,
+/// in order of appearance (e.g. `["--robot", "3"]` plus the run's prefix).
+pub fn pids_with_args(args: &[&str]) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    let mut pids: Vec<i32> = entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
+        .filter(|pid| {
+            let Ok(raw) = std::fs::read(format!("/proc/{pid}/cmdline")) else { return false };
+            let argv: Vec<&[u8]> = raw.split(|b| *b == 0).collect();
+            args.iter().all(|needle| {
+                let parts: Vec<&str> = needle.split(' ').collect();
+                argv.windows(parts.len()).any(|w| w.iter().zip(&parts).all(|(a, p)| *a == p.as_bytes()))
+            })
+        })
+        .filter(|&pid| pid_alive(pid))
+        .collect();
+    pids.sort();
+    pids
+}
+
+/// Whether a process exists and is not a zombie.
+pub fn pid_alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    let exists = unsafe { libc::kill(pid, 0) == 0 };
+    exists
+        && !std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map(|s| s.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z')))
+            .unwrap_or(true)
+}
+
+/// Sends `signal` to a process.
+pub fn send_signal(pid: i32, signal: i32) -> bool {
+    // SAFETY: plain syscall.
+    unsafe { libc::kill(pid, signal) == 0 }
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finds_a_child_by_its_arguments() {
+        let mut child = std::process::Command::new("sleep").arg("30.123").spawn().unwrap();
+        let pid = child.id() as i32;
+        // The new image's command line appears once exec has completed, which spawn does not
+        // always wait for here: poll for it.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while pids_with_args(&["30.123"]).is_empty() && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert_eq!(pids_with_args(&["30.123"]), vec![pid]);
+        assert!(pids_with_args(&["30.123", "--robot 9"]).is_empty());
+        assert!(send_signal(pid, libc::SIGKILL));
+        child.wait().unwrap();
+        assert!(!pid_alive(pid));
+    }
+}
