@@ -7,3 +7,4 @@ pub mod bench;
 pub mod station;
 pub mod study;
 pub mod journal;
+pub mod protocol;
