@@ -13,9 +13,12 @@
 //! recorder behind for a whole deadline: a gap in the world's tick sequence), messages are dropped
 //! and counted in `RUN_DIR/data/recorder.stats.json`.
 //!
-//! Layout: [`json`] (the JSON form of each wire message), [`schema`] (topics and JSON Schemas),
-//! [`recording`] (the MCAP writer, attachment and metadata names), [`gaps`] (lost samples).
+//! Layout: [`core`] (the recorder's rules, free of IO: what is captured and stamped, the counts,
+//! progress, when the run ends, the closing metadata), [`json`] (the JSON form of each wire
+//! message), [`schema`] (topics and JSON Schemas), [`recording`] (the MCAP writer, attachment and
+//! metadata names), [`gaps`] (lost samples).
 
+pub mod core;
 pub mod gaps;
 pub mod json;
 pub mod recording;
