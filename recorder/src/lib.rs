@@ -16,13 +16,14 @@
 //! Layout: [`core`] (the recorder's rules, free of IO: what is captured and stamped, the counts,
 //! progress, when the run ends, the closing metadata), [`json`] (the JSON form of each wire
 //! message), [`schema`] (topics and JSON Schemas), [`recording`] (the MCAP writer, attachment and
-//! metadata names), [`gaps`] (lost samples).
+//! metadata names), [`writer`] (the writer thread), [`gaps`] (lost samples).
 
 pub mod core;
 pub mod gaps;
 pub mod json;
 pub mod recording;
 pub mod schema;
+pub mod writer;
 
 pub use recording::{
     Captured, Payload, RECORDER_METADATA, RECORDING_FILE, RUN_METADATA, RecordingError,
