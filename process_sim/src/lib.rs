@@ -2,5 +2,6 @@
 //! with their failure schedule, and the tracking system.
 
 pub mod barrier;
+pub mod protocol;
 pub mod world;
 pub mod recorder_gate;
