@@ -1,18 +1,14 @@
-//! `process_sim`: the world process. A thin shell around `process_sim::world::World` speaking the
-//! protocol of docs/protocol.md: publish each tick, wait (lockstep) for every live agent's
-//! command and the base station's decision for the tick, step.
+//! `process_sim`: the world process. It wires iceoryx2 and the world's record to
+//! `process_sim::protocol::WorldProtocol`, the rules of docs/protocol.md.
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use ipc_types::records::{data_path, JsonlWriter, LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
-use ipc_types::runtime::{init_logging, CommonArgs, Mode, ProcessShell, WaitEnd, WaitPace};
-use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
-use process_sim::barrier::TickBarrier;
-use process_sim::recorder_gate::RecorderGate;
-use process_sim::world::World;
+use ipc_types::records::{data_path, JsonlWriter, WORLD_PROCESS};
+use ipc_types::runtime::{init_logging, CommonArgs, ProcessShell, WaitEnd, WaitPace};
+use ipc_types::{AgentStatus, DesiredGraph, Inbox, Outbox, RecorderProgress, VelocityCommand, WorldTick, WorldTruth};
+use process_sim::protocol::{Output, WorldConfig, WorldProtocol};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tracing::{info, warn};
 
 #[derive(Debug, Parser)]
 #[command(name = "process_sim", about = "The resmon world: quadrotor swarm, robot bodies, simulated sensors")]
@@ -31,44 +27,38 @@ fn main() -> ExitCode {
     ipc_types::runtime::exit_code("process_sim", run(&args))
 }
 
+/// Where the world's outputs go.
+struct Outlets {
+    tick: Outbox<WorldTick>,
+    truth: Outbox<WorldTruth>,
+    records: JsonlWriter,
+}
+
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut shell = ProcessShell::start(&args.common, WORLD_PROCESS)?;
-    let s = shell.scenario.clone();
-    let n = s.robot_count();
-    let everyone = team_model::graph::all_robots(n);
-    let mut world = World::from_scenario(&s)?;
-    let mut tick_out = Outbox::<WorldTick>::create(&shell.node, &shell.names, &shell.ctx)?;
-    let mut truth_out = Outbox::<WorldTruth>::create(&shell.node, &shell.names, &shell.ctx)?;
+    let config = WorldConfig { mode: shell.args.mode, deadline: shell.deadline(), startup_timeout: Duration::from_secs(args.startup_timeout_s) };
+    let mut world = WorldProtocol::new(&shell.scenario, config, Instant::now())?;
+    let mut out = Outlets {
+        tick: Outbox::create(&shell.node, &shell.names, &shell.ctx)?,
+        truth: Outbox::create(&shell.node, &shell.names, &shell.ctx)?,
+        records: JsonlWriter::append(&data_path(shell.run_dir(), "world.jsonl"))?,
+    };
     let commands = Inbox::<VelocityCommand>::create(&shell.node, &shell.names, &shell.ctx)?;
     let graphs = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &shell.ctx)?;
     let recorder_progress = Inbox::<RecorderProgress>::create(&shell.node, &shell.names, &shell.ctx)?;
-    let mut recorder = RecorderGate::default();
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let mut records = JsonlWriter::append(&data_path(shell.run_dir(), "world.jsonl"))?;
     shell.signal_ready()?;
 
-    // Start-up: every agent's hello and the base station's first graph.
     let ctx = shell.ctx.clone();
-    let mut hello = 0u128;
-    let mut alive = everyone;
-    let mut decided: Option<u64> = None; // decided_tick of the newest graph; u64::MAX = "before tick 0"
-    let startup = Instant::now() + Duration::from_secs(args.startup_timeout_s);
     // Statuses matter only for the hellos: the inbox closes after start-up, so the agents'
     // statuses of every tick do not wake the world.
     let statuses = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &shell.ctx)?;
     let startup_waiter = shell.waiter(&waitset, &[&commands, &statuses, &graphs])?;
-    let end = startup_waiter.wait_until(startup, || {
-        statuses.drain(&ctx, |m| {
-            if m.tick == AgentStatus::HELLO {
-                hello |= 1u128 << m.robot;
-            }
-        });
-        graphs.drain(&ctx, |g| {
-            alive = g.alive;
-            decided = Some(g.decided_tick);
-        });
-        recorder_progress.drain(&ctx, |p| recorder.receive(p, None));
-        hello & everyone == everyone && decided.is_some()
+    let end = startup_waiter.wait_until(world.poll_timeout().unwrap_or_else(Instant::now), || {
+        statuses.drain(&ctx, |m| world.handle_status(m));
+        graphs.drain(&ctx, |g| world.handle_desired_graph(g));
+        recorder_progress.drain(&ctx, |p| world.handle_recorder_progress(p));
+        world.ready()
     })?;
     drop(startup_waiter);
     let statuses_stats = statuses.stats();
@@ -79,103 +69,48 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // wakes the world only when it has fallen behind, which is when the world may wait for it.
     let waiter = shell.waiter(&waitset, &[&graphs, &recorder_progress])?;
     match end {
-        WaitEnd::Ready => info!("all {n} agents and the base station are up"),
+        WaitEnd::Ready => world.advance(Instant::now()),
         WaitEnd::Terminate => return Ok(()),
-        WaitEnd::Deadline => return Err(format!("start-up timed out: agents up {hello:b}, base station graph {}", decided.is_some()).into()),
+        WaitEnd::Deadline => world.handle_timeout(Instant::now())?,
     }
 
-    let ticks = s.file.team.ticks;
-    let period = Duration::from_secs_f64(s.file.team.time_step);
-    let mut deadline_misses = 0u64;
-    let mut late_ticks = 0u64;
-    let mut msg = Box::new(WorldTick::zeroed());
-    let mut truth = Box::new(WorldTruth::zeroed());
-    let started = Instant::now();
-    let mut tick_times_us = Vec::with_capacity(ticks as usize);
     let mut tick_pace = WaitPace::default();
-    for t in 0..ticks {
-        let tick_started = Instant::now();
-        let readings = world.sense();
-        // Lockstep: the base station's graph of tick t-1 (of start-up, for tick 0) is in force
-        // at tick t; say whether we had it, so agents across hosts wait for it.
-        let graph_seen = graph_covers_tick(decided, t);
-        fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, if graph_seen { WORLD_TICK_GRAPH_SEEN } else { 0 })?;
-        truth.tick = t;
-        truth.time_s = world.time();
-        truth.set_state(world.state().as_slice())?;
-        truth_out.send(&truth)?;
-        tick_out.send(&msg)?;
-        records.write(&WorldRecord { tick: t, time_s: world.time(), state: world.state().iter().cloned().collect(), poses: world.poses().to_vec() })?;
-
-        let mut barrier = TickBarrier::new(t);
-        let tick_deadline = match shell.args.mode {
-            Mode::Lockstep => Instant::now() + shell.deadline(),
-            Mode::Realtime => started + period * (t as u32 + 1),
-        };
-        let end = waiter.wait_until_paced(tick_deadline, &mut tick_pace, || {
+    while let Some(deadline) = world.begin_tick(Instant::now())? {
+        carry_out(&mut world, &mut out)?;
+        let end = waiter.wait_until_paced(deadline, &mut tick_pace, || {
             // A restarted agent gets this tick from the history.
-            let _ = tick_out.update_connections();
-            commands.drain(&ctx, |c| {
-                if barrier.command(c.robot, c.tick) {
-                    let _ = world.command(c.robot as usize, c.tick, c.v, c.omega);
-                }
-            });
-            graphs.drain(&ctx, |g| {
-                alive = g.alive;
-                decided = Some(g.decided_tick);
-            });
-            recorder_progress.drain(&ctx, |p| recorder.receive(p, Some(t)));
-            shell.args.mode == Mode::Lockstep && barrier.complete(alive, decided, recorder.allows(t + 1))
+            let _ = out.tick.update_connections();
+            commands.drain(&ctx, |c| world.handle_command(c));
+            graphs.drain(&ctx, |g| world.handle_desired_graph(g));
+            recorder_progress.drain(&ctx, |p| world.handle_recorder_progress(p));
+            world.ready()
         })?;
         match end {
             WaitEnd::Terminate => break,
-            WaitEnd::Deadline if shell.args.mode == Mode::Lockstep => {
-                deadline_misses += 1;
-                if barrier.missing(alive) != 0 || !graph_covers_tick(decided, t + 1) {
-                    warn!("tick {t}: deadline passed; missing commands from {:?}, base station at {:?}", missing(barrier.missing(alive)), decided);
-                }
-                if !recorder.allows(t + 1) {
-                    warn!("tick {t}: deadline passed; the recorder has received ticks only up to {:?}; no longer waiting for it", recorder.waiting_for().and_then(|n| n.checked_sub(1)));
-                    recorder.give_up();
-                }
-            }
-            WaitEnd::Deadline if barrier.missing(alive) != 0 => late_ticks += 1,
-            _ => {}
+            WaitEnd::Deadline => world.handle_timeout(Instant::now())?,
+            WaitEnd::Ready => world.advance(Instant::now()),
         }
-        tick_times_us.push(tick_started.elapsed().as_secs_f64() * 1e6);
-        world.step();
         shell.heartbeat();
     }
-    let loop_s = started.elapsed().as_secs_f64();
-    let readings = world.sense();
-    fill_tick(&mut msg, &world, &readings, s.drones.unwrap_or(0), alive, WORLD_TICK_FINAL)?;
-    tick_out.send(&msg)?;
-    records.flush()?;
-    let tick_latency_us = Some(LatencySummary::from_samples(tick_times_us, loop_s));
-    let mut stats = ProcessStats { process: WORLD_PROCESS.into(), deadline_misses, tick_latency_us, late_ticks, ..Default::default() };
+    world.finish(Instant::now())?;
+    carry_out(&mut world, &mut out)?;
+    out.records.flush()?;
+    let mut stats = world.stats();
     for st in [commands.stats(), statuses_stats, graphs.stats(), recorder_progress.stats()] {
         stats.absorb(&st);
     }
-    stats.invalid += recorder.implausible();
     stats.write(shell.run_dir())?;
-    info!("world finished at tick {} ({} deadline misses)", world.tick(), deadline_misses);
     Ok(())
 }
 
-fn missing(mask: u128) -> Vec<usize> {
-    team_model::graph::bits(mask).map(|i| i + 1).collect()
-}
-
-fn fill_tick(msg: &mut WorldTick, world: &World, readings: &[process_sim::world::Readings], drones: usize, alive: u128, flags: u32) -> Result<(), ipc_types::InvalidMessage> {
-    msg.tick = world.tick();
-    msg.time_s = world.time();
-    msg.robot_count = readings.len() as u32;
-    msg.drone_count = drones as u32;
-    msg.flags = flags;
-    msg.alive = alive;
-    for (i, (r, p)) in readings.iter().zip(world.poses()).enumerate() {
-        msg.poses[i] = *p;
-        msg.readings[i].set(r.sensors, &r.rows)?;
+/// Publishes and records what the world asks for.
+fn carry_out(world: &mut WorldProtocol, out: &mut Outlets) -> Result<(), Box<dyn std::error::Error>> {
+    while let Some(o) = world.poll_output() {
+        match o {
+            Output::Truth => out.truth.send(world.truth()).map(drop)?,
+            Output::Tick => out.tick.send(world.world_tick()).map(drop)?,
+            Output::Record(r) => out.records.write(&r)?,
+        }
     }
     Ok(())
 }
