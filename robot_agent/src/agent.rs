@@ -44,6 +44,29 @@ fn prior_covariance(std: f64, n: usize) -> DMatrix<f64> {
     DMatrix::identity(n, n) * std.powi(2)
 }
 
+/// Robot `me`'s Kalman filter at the start of a run: the process discretised at the scenario's
+/// time step, Q = σ_w² I, and the prior of [`kalman_prior`].
+pub fn kalman_filter(s: &Scenario, me: usize) -> Result<KalmanFilter, AgentError> {
+    let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
+    let n = s.team.state_dim();
+    let q = DMatrix::identity(n, n) * s.file.process.process_noise_std.powi(2);
+    let (x0, p0) = kalman_prior(s, me);
+    Ok(KalmanFilter::new(ad, bd, q, x0, p0)?)
+}
+
+/// The measurement noise σ the filter assumes: a noiseless scenario still needs a positive R.
+pub fn measurement_std(s: &Scenario) -> f64 {
+    s.file.process.measurement_noise_std.max(1e-6)
+}
+
+/// The FCBF controller for the scenario's Δ and arena.
+pub fn fcbf_controller(s: &Scenario) -> Result<FcbfController, AgentError> {
+    let t = &s.file.team;
+    let [x_min, x_max, y_min, y_max] = t.arena;
+    let params = FcbfParams { delta: t.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
+    Ok(FcbfController::new(params)?)
+}
+
 #[derive(Debug, Error)]
 pub enum AgentError {
     #[error("robot {robot} is not in the scenario's team 1..={count}")]
@@ -144,28 +167,18 @@ impl AgentCore {
         if me >= count {
             return Err(AgentError::UnknownRobot { robot: me + 1, count });
         }
-        let p = &s.file.process;
         let t = &s.file.team;
-        let (ad, bd) = s.process.discretise(t.time_step)?;
-        let n = s.team.state_dim();
-        let q = DMatrix::identity(n, n) * p.process_noise_std.powi(2);
-        let (x0, p0) = kalman_prior(s, me);
-        let kf = KalmanFilter::new(ad, bd, q, x0, p0)?;
-        let [x_min, x_max, y_min, y_max] = t.arena;
-        let params = FcbfParams { delta: t.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
-        let controller = FcbfController::new(params)?;
         let sensor_count = s.team.sensor_count();
         Ok(Self {
             me,
             prior_std: t.initial_estimate_std,
             delta: t.communication_range,
             dt: t.time_step,
-            // A noiseless scenario still needs a positive R for the filter.
-            meas_std: p.measurement_noise_std.max(1e-6),
+            meas_std: measurement_std(s),
             leader: s.leader_input(),
             model: s.team.clone(),
-            kf,
-            controller,
+            kf: kalman_filter(s, me)?,
+            controller: fcbf_controller(s)?,
             limits: UnicycleLimits::default(),
             believed_healthy: s.initial_resources[me],
             missing_for: vec![0; sensor_count],
