@@ -8,8 +8,8 @@
 //! 2. The same team in realtime mode at 1/time_step (30 Hz): the CPU share of an agent with
 //!    nothing to do but its per-tick work.
 //! 3. The pieces of one tick, in this process: the world's sense + step, the WorldTick fan-out
-//!    (one 68 KiB publish, N receives, each copying the poses and its own readings as an agent
-//!    does), the measurement fan-out (each robot's publisher to the robots that follow it, its
+//!    (one 68 KiB publish, N receives, each taken by an agent's `AgentProtocol`), the measurement
+//!    fan-out (each robot's publisher to the robots that follow it, its
 //!    neighbours in the initial graph, validated), each agent's Kalman predict + update, its
 //!    FCBF QP, and its whole `AgentCore::finish_tick`.
 //!
@@ -23,9 +23,8 @@ use ipc_types::records::{agent_process, data_path, ProcessStats, BASE_STATION_PR
 use ipc_types::runtime::{validation_context, Mode};
 use ipc_types::{iceoryx2_file_prefix, Doorbell, Inbox, Outbox, SenderInboxes, SharedMeasurement, WorldTick};
 use nalgebra::{DMatrix, DVector};
-use robot_agent::agent::{kalman_prior, AgentCore, Rows};
-use robot_agent::controller::{Arena, FcbfController, FcbfParams};
-use robot_agent::estimator::KalmanFilter;
+use robot_agent::agent::{all_robots, fcbf_controller, kalman_filter, measurement_std, AgentCore, Rows};
+use robot_agent::protocol::{AgentConfig, AgentProtocol};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -466,12 +465,12 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
 
     // The world: sense, fill the 68 KiB WorldTick, step.
     let mut world = process_sim::world::World::from_scenario(s).map_err(|e| BenchError::Missing(format!("world: {e}")))?;
-    let mut tick = zeroed_world_tick();
+    let mut tick = Box::new(WorldTick::zeroed());
     let samples: Vec<f64> = (0..warmup_of(iterations) + iterations)
         .map(|_| {
             let t = Instant::now();
             let readings = world.sense();
-            let filled = fill_tick(&mut tick, &world, &readings, s.drones.unwrap_or(0));
+            let filled = process_sim::protocol::fill_tick(&mut tick, &world, &readings, s.drones.unwrap_or(0), all_robots(n), 0);
             world.step();
             filled.map(|_| micros(t.elapsed()))
         })
@@ -480,7 +479,7 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
 
     // One process holding every connection of the team (a run spreads them over N processes)
     // can hit iceoryx2's per-process limits at large N: then only this piece is missing.
-    match time_fanouts(s, &tick, iterations) {
+    match time_fanouts(s, &mut tick, iterations) {
         Ok((tick_fanout, share_fanout)) => {
             out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
             out.push(piece(n, "measurement fan-out (to graph neighbours)", "per tick", &share_fanout)?);
@@ -489,27 +488,21 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
     }
 
     // Kalman predict + update with the rows of the robot and its neighbours, as in finish_tick.
-    let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
     let dim = s.team.state_dim();
-    let q = DMatrix::identity(dim, dim) * s.file.process.process_noise_std.powi(2);
-    let (_, p0) = kalman_prior(s, 0);
-    let meas_std = s.file.process.measurement_noise_std.max(1e-6);
+    let meas_std = measurement_std(s);
     let mut kf_samples = Vec::with_capacity(iterations * n);
     let mut qp_samples = Vec::with_capacity(iterations * n);
     let mut tick_samples = Vec::with_capacity(iterations * n);
     let mut rows_seen = Vec::with_capacity(n);
-    let [x_min, x_max, y_min, y_max] = s.file.team.arena;
-    let params = FcbfParams { delta: s.file.team.communication_range, arena: Arena { x_min, x_max, y_min, y_max }, ..FcbfParams::default() };
     for me in 0..n {
         let neighbours: Vec<usize> = s.initial_graph.neighbours(me).collect();
         let blocks: Vec<&DMatrix<f64>> = std::iter::once(me).chain(neighbours.iter().copied()).flat_map(|j| set_members(s.initial_resources[j]).map(|k| s.team.sensor_matrix(k))).collect();
         let h = stack_rows(&blocks, dim);
         rows_seen.push(h.nrows() as f64);
-        let x0 = DVector::from_vec(s.initial_state.clone());
-        let z = &h * &x0;
-        let mut kf = KalmanFilter::new(ad.clone(), bd.clone(), q.clone(), x0, p0.clone())?;
-        let u = DVector::from_element(bd.ncols(), 0.1);
-        let mut controller = FcbfController::new(params)?;
+        let z = &h * DVector::from_vec(s.initial_state.clone());
+        let mut kf = kalman_filter(s, me)?;
+        let u = DVector::from_element(kf.input_dim(), 0.1);
+        let mut controller = fcbf_controller(s)?;
         let mut core = AgentCore::new(s, me)?;
         let own_sensors = s.initial_resources[me];
         let own_values = vec![0.0; core.rows_for(own_sensors)];
@@ -546,29 +539,10 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
     Ok(out)
 }
 
-fn zeroed_world_tick() -> Box<WorldTick> {
-    Box::new(WorldTick::zeroed())
-}
-
-/// The WorldTick of the world's current state, as process_sim fills it.
-fn fill_tick(msg: &mut WorldTick, world: &process_sim::world::World, readings: &[process_sim::world::Readings], drones: usize) -> Result<(), BenchError> {
-    msg.tick = world.tick();
-    msg.time_s = world.time();
-    msg.robot_count = readings.len() as u32;
-    msg.drone_count = drones as u32;
-    msg.flags = 0;
-    msg.alive = robot_agent::agent::all_robots(readings.len());
-    for (i, (r, p)) in readings.iter().zip(world.poses()).enumerate() {
-        msg.poses[i] = *p;
-        msg.readings[i].set(r.sensors, &r.rows)?;
-    }
-    Ok(())
-}
-
 /// (WorldTick fan-out, measurement fan-out) timings in µs per tick: one process holds the
 /// world's publisher, every agent's publisher and every agent's subscribers (an agent follows
 /// its neighbours in the initial graph).
-fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Vec<f64>, Vec<f64>), BenchError> {
+fn time_fanouts(s: &Scenario, tick: &mut WorldTick, iterations: usize) -> Result<(Vec<f64>, Vec<f64>), BenchError> {
     let n = s.robot_count();
     let guard = PrefixGuard::new("pieces");
     let config = ipc_types::iceoryx2_config(&guard.prefix, n as u32)?;
@@ -577,6 +551,9 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     let node = ipc_types::create_node(&config, "bench-pieces")?;
     let mut tick_out = Outbox::<WorldTick>::create(&node, &names, &ctx)?;
     let ticks_in: Vec<Inbox<WorldTick>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
+    // Only their WorldTick intake runs here (the deadline is never reached).
+    let config = AgentConfig { mode: Mode::Lockstep, deadline: Duration::from_secs(2), bridged: false };
+    let mut agents: Vec<AgentProtocol> = (0..n).map(|i| Ok(AgentProtocol::new(AgentCore::new(s, i)?, n, config, Instant::now()))).collect::<Result<_, BenchError>>()?;
     let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|i| Outbox::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
     let shares_in: Vec<SenderInboxes<SharedMeasurement>> = (0..n).map(|_| SenderInboxes::create(&names, &ctx)).collect();
     // Each agent's doorbell, rung by the neighbours it follows (never consumed here: a rung
@@ -601,13 +578,12 @@ fn time_fanouts(s: &Scenario, tick: &WorldTick, iterations: usize) -> Result<(Ve
     let mut received = 0usize;
     let warmup = warmup_of(iterations);
     for it in 0..warmup + iterations {
+        // A newer tick each time: an agent copies out only a tick newer than the one it holds.
+        tick.tick = it as u64;
         let t = Instant::now();
         tick_out.send(tick)?;
-        for (i, inbox) in ticks_in.iter().enumerate() {
-            // Each agent copies the poses and its own readings (robot_agent: TickInput).
-            received += inbox.drain(&ctx, |w| {
-                std::hint::black_box((w.poses[..n].to_vec(), w.readings[i]));
-            });
+        for (inbox, agent) in ticks_in.iter().zip(agents.iter_mut()) {
+            received += inbox.drain(&ctx, |w| agent.handle_world_tick(w));
         }
         let tick_elapsed = micros(t.elapsed());
 
