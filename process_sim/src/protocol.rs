@@ -105,6 +105,7 @@ impl WorldProtocol {
             truth: Box::new(WorldTruth::zeroed()),
             deadline_misses: 0,
             late_ticks: 0,
+            // A tick count read from a file reserves at most 8 MiB up front.
             tick_times_us: Vec::with_capacity(ticks.min(1 << 20) as usize),
             loop_s: 0.0,
             outputs: VecDeque::new(),

@@ -7,11 +7,11 @@
 //!    the run's files in /dev/shm (sampled while it runs).
 //! 2. The same team in realtime mode at 1/time_step (30 Hz): the CPU share of an agent with
 //!    nothing to do but its per-tick work.
-//! 3. The pieces of one tick, in this process: the world's sense + step, the WorldTick fan-out
-//!    (one 68 KiB publish, N receives, each taken by an agent's `AgentProtocol`), the measurement
-//!    fan-out (each robot's publisher to the robots that follow it, its
-//!    neighbours in the initial graph, validated), each agent's Kalman predict + update, its
-//!    FCBF QP, and its whole `AgentCore::finish_tick`.
+//! 3. The pieces of one tick, in this process: the world's sense + `fill_tick` + step, the
+//!    WorldTick fan-out (one 68 KiB publish, N receives, each taken by an agent's
+//!    `AgentProtocol`), the measurement fan-out (each robot's publisher to the robots that follow
+//!    it, its neighbours in the initial graph, validated), each agent's Kalman predict + update,
+//!    its FCBF QP, and its whole `AgentCore::finish_tick`.
 //!
 //! An agent's CPU per tick is the CPU time of its loop, from its first tick to its exit
 //! (getrusage, `loop_cpu_ms` in its stats file), divided by the ticks.
@@ -552,8 +552,8 @@ fn time_fanouts(s: &Scenario, tick: &mut WorldTick, iterations: usize) -> Result
     let mut tick_out = Outbox::<WorldTick>::create(&node, &names, &ctx)?;
     let ticks_in: Vec<Inbox<WorldTick>> = (0..n).map(|_| Inbox::create(&node, &names, &ctx)).collect::<Result<_, _>>()?;
     // Only their WorldTick intake runs here (the deadline is never reached).
-    let config = AgentConfig { mode: Mode::Lockstep, deadline: Duration::from_secs(2), bridged: false };
-    let mut agents: Vec<AgentProtocol> = (0..n).map(|i| Ok(AgentProtocol::new(AgentCore::new(s, i)?, n, config, Instant::now()))).collect::<Result<_, BenchError>>()?;
+    let agent_config = AgentConfig { mode: Mode::Lockstep, deadline: Duration::from_secs(2), bridged: false };
+    let mut agents: Vec<AgentProtocol> = (0..n).map(|i| Ok(AgentProtocol::new(AgentCore::new(s, i)?, n, agent_config, Instant::now()))).collect::<Result<_, BenchError>>()?;
     let mut shares_out: Vec<Outbox<SharedMeasurement>> = (0..n).map(|i| Outbox::create_for_robot(&node, &names, &ctx, i)).collect::<Result<_, _>>()?;
     let shares_in: Vec<SenderInboxes<SharedMeasurement>> = (0..n).map(|_| SenderInboxes::create(&names, &ctx)).collect();
     // Each agent's doorbell, rung by the neighbours it follows (never consumed here: a rung
