@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::graph::distance;
 use team_model::sensors::{per_drone_sensor, set_members, PAPER_REDUCED_ROWS};
-use team_model::{Graph, ProcessModel, SensorSet, TeamModel, MAX_ROBOTS};
+use team_model::{Graph, ExogenousModel, SensorSet, TeamModel, MAX_ROBOTS};
 use thiserror::Error;
 
 
@@ -56,7 +56,7 @@ pub struct Instance {
 
 /// The paper's team model: cyclic pursuit of 5 drones with θ = π/5, sensors ĥ1…ĥ5, T = 1.
 pub fn paper_model() -> TeamModel {
-    let process = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).expect("5 drones and a finite θ are valid");
+    let process = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).expect("5 drones and a finite θ are valid");
     let sensors = PAPER_REDUCED_ROWS.iter().map(|h| per_drone_sensor(h, 5)).collect();
     TeamModel::new(process.a, sensors, 1.0).expect("the paper's catalogue is valid")
 }

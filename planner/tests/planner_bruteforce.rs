@@ -7,7 +7,7 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::sensors::{per_drone_sensor, PAPER_REDUCED_ROWS};
-use team_model::{Graph, ProcessModel, SensorSet, TeamModel};
+use team_model::{Graph, ExogenousModel, SensorSet, TeamModel};
 
 const REL_TOL: f64 = 1e-9;
 
@@ -54,7 +54,7 @@ fn random_model(rng: &mut ChaCha8Rng) -> TeamModel {
 }
 
 fn paper_model() -> TeamModel {
-    let p = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).expect("swarm");
+    let p = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).expect("swarm");
     let sensors = PAPER_REDUCED_ROWS.iter().map(|h| per_drone_sensor(h, 5)).collect();
     TeamModel::new(p.a, sensors, 1.0).expect("paper model")
 }

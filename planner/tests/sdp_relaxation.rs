@@ -13,7 +13,7 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::sensors::{per_drone_sensor, PAPER_REDUCED_ROWS};
-use team_model::{Graph, ProcessModel, Scenario, SensorSet, TeamModel};
+use team_model::{Graph, ExogenousModel, Scenario, SensorSet, TeamModel};
 
 const PAPER: &str = team_model::embedded::PAPER.toml;
 const RELATIVE: f64 = 1e-6;
@@ -24,7 +24,7 @@ fn rel_diff(a: f64, b: f64) -> f64 {
 
 /// The paper's process reduced to 2 drones (n = 6) with the paper's five sensors.
 fn two_drone_model() -> TeamModel {
-    let p = ProcessModel::cyclic_pursuit(2, std::f64::consts::FRAC_PI_2).unwrap();
+    let p = ExogenousModel::cyclic_pursuit(2, std::f64::consts::FRAC_PI_2).unwrap();
     let sensors = PAPER_REDUCED_ROWS.iter().map(|h| per_drone_sensor(h, 2)).collect();
     TeamModel::new(p.a, sensors, 1.0).unwrap()
 }

@@ -17,7 +17,7 @@ pub const COMMAND_WATCHDOG_TICKS: u64 = 5;
 #[derive(Debug, Error)]
 pub enum WorldError {
     #[error("cannot discretise the process: {0}")]
-    Process(#[from] team_model::process::ProcessError),
+    Process(#[from] team_model::exogenous::ExogenousError),
     #[error("robot {0} is outside the team 1..={1}")]
     UnknownRobot(usize, usize),
     #[error("velocity command for robot {robot} is not finite: v = {v}, ω = {omega}")]
@@ -60,8 +60,8 @@ pub struct World {
 impl World {
     pub fn from_scenario(s: &Scenario) -> Result<Self, WorldError> {
         let dt = s.file.team.time_step;
-        let (ad, bd) = s.process.discretise(dt)?;
-        let p = &s.file.process;
+        let (ad, bd) = s.exogenous.discretise(dt)?;
+        let p = &s.file.exogenous;
         let n = s.robot_count();
         Ok(Self {
             tick: 0,
@@ -185,8 +185,8 @@ mod tests {
 
     fn noiseless() -> Scenario {
         let mut f = paper().file;
-        f.process.process_noise_std = 0.0;
-        f.process.measurement_noise_std = 0.0;
+        f.exogenous.process_noise_std = 0.0;
+        f.exogenous.measurement_noise_std = 0.0;
         Scenario::from_file(f, "noiseless").unwrap()
     }
 
@@ -202,7 +202,7 @@ mod tests {
             let u = 0.2 * (k as f64 * dt).sin();
             let h = dt / 200.0;
             for _ in 0..200 {
-                let f = |x: &DVector<f64>| &s.process.a * x + &s.process.b * u;
+                let f = |x: &DVector<f64>| &s.exogenous.a * x + &s.exogenous.b * u;
                 let k1 = f(&e);
                 let k2 = f(&(&e + &k1 * (h / 2.0)));
                 let k3 = f(&(&e + &k2 * (h / 2.0)));

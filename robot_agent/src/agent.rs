@@ -47,16 +47,16 @@ fn prior_covariance(std: f64, n: usize) -> DMatrix<f64> {
 /// Robot `me`'s Kalman filter at the start of a run: the process discretised at the scenario's
 /// time step, Q = σ_w² I, and the prior of [`kalman_prior`].
 pub fn kalman_filter(s: &Scenario, me: usize) -> Result<KalmanFilter, AgentError> {
-    let (ad, bd) = s.process.discretise(s.file.team.time_step)?;
+    let (ad, bd) = s.exogenous.discretise(s.file.team.time_step)?;
     let n = s.team.state_dim();
-    let q = DMatrix::identity(n, n) * s.file.process.process_noise_std.powi(2);
+    let q = DMatrix::identity(n, n) * s.file.exogenous.process_noise_std.powi(2);
     let (x0, p0) = kalman_prior(s, me);
     Ok(KalmanFilter::new(ad, bd, q, x0, p0)?)
 }
 
 /// The measurement noise σ the filter assumes: a noiseless scenario still needs a positive R.
 pub fn measurement_std(s: &Scenario) -> f64 {
-    s.file.process.measurement_noise_std.max(1e-6)
+    s.file.exogenous.measurement_noise_std.max(1e-6)
 }
 
 /// The FCBF controller for the scenario's Δ and arena.
@@ -76,7 +76,7 @@ pub enum AgentError {
     #[error("cannot set up the controller: {0}")]
     Controller(#[from] crate::controller::ControllerError),
     #[error("cannot discretise the process: {0}")]
-    Process(#[from] team_model::process::ProcessError),
+    Process(#[from] team_model::exogenous::ExogenousError),
 }
 
 /// Rows one robot measured in one tick (its own, or a neighbour's shared ones).

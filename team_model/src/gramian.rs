@@ -71,7 +71,7 @@ pub fn observability_gramian_by_quadrature(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::process::ProcessModel;
+    use crate::exogenous::ExogenousModel;
     use crate::sensors::PAPER_REDUCED_ROWS;
     use crate::linalg::identity_kron_row;
 
@@ -81,7 +81,7 @@ mod tests {
 
     #[test]
     fn van_loan_matches_quadrature_for_every_paper_sensor() {
-        let p = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
+        let p = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
         for row in PAPER_REDUCED_ROWS {
             let c = identity_kron_row(5, &row);
             let closed = observability_gramian(&p.a, &c, 1.0).unwrap();
@@ -112,7 +112,7 @@ mod tests {
 
     #[test]
     fn large_sensor_entries_scale_quadratically_and_out_of_range_is_none() {
-        let p = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
+        let p = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
         let c = identity_kron_row(5, &PAPER_REDUCED_ROWS[0]);
         let base = observability_gramian(&p.a, &c, 1.0).unwrap();
         // CᵀC·T = 1e24 puts the direct block beyond `checked_exp`; Θ(sC) = s²Θ(C).

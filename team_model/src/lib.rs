@@ -4,7 +4,7 @@
 //!
 //! Indices are 0-based inside the library; every user-facing file and output is 1-based.
 //!
-//! Paper symbols in the code: A_e, B_e → `ProcessModel::{a, b}`; r_k / ĥ_k → `sensors`;
+//! Paper symbols in the code: A_e, B_e → `ExogenousModel::{a, b}`; r_k / ĥ_k → `sensors`;
 //! Θ_k(0,T) → `TeamModel::sensor_gramian`; Γ → `&[SensorSet]` (one bitmask per robot);
 //! Ā → `Graph::closed_adjacency`; O_i → `TeamModel::one_hop_gramian`; J → `TeamModel::objective`.
 
@@ -13,13 +13,13 @@ pub mod gramian;
 pub mod graph;
 pub mod linalg;
 pub mod observability;
-pub mod process;
+pub mod exogenous;
 pub mod scenario;
 pub mod sensors;
 pub mod team;
 
 pub use graph::{Graph, MAX_ROBOTS};
-pub use process::ProcessModel;
+pub use exogenous::ExogenousModel;
 pub use scenario::{Scenario, ScenarioError};
 pub use sensors::SensorSet;
 pub use team::TeamModel;

@@ -5,7 +5,7 @@
 //! every problem at once, each naming its field (`ScenarioError`).
 
 use crate::graph::{Graph, MAX_ROBOTS};
-use crate::process::{circle_formation, ProcessModel};
+use crate::exogenous::{circle_formation, ExogenousModel};
 use crate::sensors::{per_drone_sensor, SensorSet, MAX_SENSOR_TYPES};
 use crate::team::TeamModel;
 use nalgebra::DMatrix;
@@ -24,7 +24,10 @@ pub const ROBOTARIUM_MAX_ANGULAR_VELOCITY: f64 = 2.0 * ROBOTARIUM_MAX_LINEAR_VEL
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioFile {
-    pub process: ProcessSpec,
+    /// The `[process]` table: the exogenous process (the paper's word; `exogenous` in code, where
+    /// a process is an OS process).
+    #[serde(rename = "process")]
+    pub exogenous: ExogenousSpec,
     pub sensors: SensorSpec,
     pub team: TeamSpec,
     #[serde(rename = "robot", default)]
@@ -35,7 +38,7 @@ pub struct ScenarioFile {
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
-pub struct ProcessSpec {
+pub struct ExogenousSpec {
     /// Number of quadrotors of the cyclic-pursuit swarm (omit with explicit `a`).
     pub drones: Option<usize>,
     /// Pursuit rotation θ; default π / drones.
@@ -156,7 +159,7 @@ impl ScenarioError {
 #[derive(Debug, Clone)]
 pub struct Scenario {
     pub file: ScenarioFile,
-    pub process: ProcessModel,
+    pub exogenous: ExogenousModel,
     pub team: TeamModel,
     /// Initial process state e(0).
     pub initial_state: Vec<f64>,
@@ -183,7 +186,7 @@ impl LeaderInput {
 
 impl Scenario {
     pub fn leader_input(&self) -> LeaderInput {
-        LeaderInput { amplitude: self.file.process.leader_input_amplitude, frequency: self.file.process.leader_input_frequency }
+        LeaderInput { amplitude: self.file.exogenous.leader_input_amplitude, frequency: self.file.exogenous.leader_input_frequency }
     }
 
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
@@ -202,7 +205,7 @@ impl Scenario {
         let mut v = Validator::default();
         let built = v.build(&file);
         match built {
-            Some((process, team, initial_state, drones)) if v.problems.is_empty() => {
+            Some((exogenous, team, initial_state, drones)) if v.problems.is_empty() => {
                 let n = file.robots.len();
                 let mut initial_resources = vec![0; n];
                 for r in &file.robots {
@@ -215,7 +218,7 @@ impl Scenario {
                 if !v.problems.is_empty() {
                     return Err(ScenarioError { origin: origin.into(), problems: v.problems });
                 }
-                Ok(Self { file, process, team, initial_state, initial_resources, initial_graph, drones })
+                Ok(Self { file, exogenous, team, initial_state, initial_resources, initial_graph, drones })
             }
             _ => Err(ScenarioError { origin: origin.into(), problems: v.problems }),
         }
@@ -339,8 +342,8 @@ impl Validator {
     }
 
     /// Validates everything; returns the derived models when the process and sensors are sound.
-    fn build(&mut self, f: &ScenarioFile) -> Option<(ProcessModel, TeamModel, Vec<f64>, Option<usize>)> {
-        let p = &f.process;
+    fn build(&mut self, f: &ScenarioFile) -> Option<(ExogenousModel, TeamModel, Vec<f64>, Option<usize>)> {
+        let p = &f.exogenous;
         self.non_negative("process.process_noise_std", p.process_noise_std);
         self.non_negative("process.measurement_noise_std", p.measurement_noise_std);
         self.finite("process.leader_input_amplitude", p.leader_input_amplitude);
@@ -364,16 +367,16 @@ impl Validator {
             self.problem("team.arena", format!("must be [x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max, got {:?}", t.arena));
         }
 
-        let (process, initial_state, drones) = self.process(p)?;
+        let (exogenous, initial_state, drones) = self.exogenous(p)?;
         // Where an overflowing exponential may come from besides the horizon or the step.
         let explicit_a = if p.a.is_some() { "process.a, " } else { "" };
         if t.time_step.is_finite() && t.time_step > 0.0 {
             // What the world and every agent do first: refuse a step whose exp(A_e·dt) overflows.
-            if let Err(e) = process.discretise(t.time_step) {
+            if let Err(e) = exogenous.discretise(t.time_step) {
                 self.problem("team.time_step", format!("{e}; check {explicit_a}team.time_step"));
             }
         }
-        let n = process.state_dim();
+        let n = exogenous.state_dim();
         let sensors = self.sensors(&f.sensors, n, drones)?;
         let r = sensors.len();
         let rows: Vec<usize> = sensors.iter().map(|s| s.nrows()).collect();
@@ -382,8 +385,8 @@ impl Validator {
         if !self.problems.is_empty() {
             return None;
         }
-        match TeamModel::new(process.a.clone(), sensors, t.gramian_horizon) {
-            Ok(team) => Some((process, team, initial_state, drones)),
+        match TeamModel::new(exogenous.a.clone(), sensors, t.gramian_horizon) {
+            Ok(team) => Some((exogenous, team, initial_state, drones)),
             Err(e) => {
                 match e {
                     crate::team::TeamError::GramianOverflow { sensor, .. } => {
@@ -396,7 +399,7 @@ impl Validator {
         }
     }
 
-    fn process(&mut self, p: &ProcessSpec) -> Option<(ProcessModel, Vec<f64>, Option<usize>)> {
+    fn exogenous(&mut self, p: &ExogenousSpec) -> Option<(ExogenousModel, Vec<f64>, Option<usize>)> {
         if let Some(a_rows) = &p.a {
             if p.drones.is_some() || p.theta.is_some() {
                 self.problem("process.a", "give either an explicit `a` or the swarm's `drones`/`theta`, not both");
@@ -433,7 +436,7 @@ impl Validator {
                     return None;
                 }
             };
-            let model = ProcessModel::explicit(a, b).map_err(|e| self.problem("process.a", e.to_string())).ok()?;
+            let model = ExogenousModel::explicit(a, b).map_err(|e| self.problem("process.a", e.to_string())).ok()?;
             Some((model, e0, None))
         } else {
             if p.b.is_some() || p.initial_state.is_some() {
@@ -456,7 +459,7 @@ impl Validator {
             if !(p.circle_center.iter().all(|v| v.is_finite())) {
                 self.problem("process.circle_center", "must be finite");
             }
-            let model = ProcessModel::cyclic_pursuit(drones, theta).map_err(|e| self.problem("process.drones", e.to_string())).ok()?;
+            let model = ExogenousModel::cyclic_pursuit(drones, theta).map_err(|e| self.problem("process.drones", e.to_string())).ok()?;
             Some((model, circle_formation(drones, p.circle_radius, p.circle_center, p.height), Some(drones)))
         }
     }

@@ -239,11 +239,11 @@ fn observable_subspace_basis(a: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64>
 mod tests {
     use super::*;
     use crate::linalg::lambda_max;
-    use crate::process::ProcessModel;
+    use crate::exogenous::ExogenousModel;
     use crate::sensors::{per_drone_sensor, set_of, PAPER_REDUCED_ROWS};
 
     pub(crate) fn paper_model() -> TeamModel {
-        let p = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
+        let p = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
         let sensors = PAPER_REDUCED_ROWS.iter().map(|h| per_drone_sensor(h, 5)).collect();
         TeamModel::new(p.a, sensors, 1.0).unwrap()
     }

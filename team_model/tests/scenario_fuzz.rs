@@ -256,7 +256,7 @@ fn check_scenario(s: &Scenario) -> Result<(), TestCaseError> {
     prop_assert_eq!(s.initial_graph.n(), n);
     prop_assert_eq!(s.initial_state.len(), d);
     prop_assert!(s.initial_state.iter().all(|v| v.is_finite()));
-    prop_assert!(s.process.a.iter().chain(s.process.b.iter()).all(|v| v.is_finite()));
+    prop_assert!(s.exogenous.a.iter().chain(s.exogenous.b.iter()).all(|v| v.is_finite()));
     let all = if r == 32 { u32::MAX } else { (1u32 << r) - 1 };
     let mut ids: Vec<usize> = s.file.robots.iter().map(|x| x.id).collect();
     ids.sort_unstable();
@@ -289,7 +289,7 @@ fn check_scenario(s: &Scenario) -> Result<(), TestCaseError> {
     }
     prop_assert!(s.team.collectively_observable(&s.initial_resources));
     // The process discretises at the scenario's time step (what the world and agents do first).
-    let (ad, bd) = s.process.discretise(s.file.team.time_step).map_err(|e| TestCaseError::fail(format!("discretise: {e}")))?;
+    let (ad, bd) = s.exogenous.discretise(s.file.team.time_step).map_err(|e| TestCaseError::fail(format!("discretise: {e}")))?;
     prop_assert!(ad.iter().chain(bd.iter()).all(|v| v.is_finite()), "A_d or B_d not finite");
     let text = s.to_toml();
     let again = Scenario::from_toml_str(&text, "round trip").map_err(|e| TestCaseError::fail(format!("to_toml output does not load: {e}\n{text}")))?;
@@ -384,8 +384,8 @@ proptest! {
         let mut file: ScenarioFile = toml::from_str(base(which)).expect("base parses");
         file.team.seed = seed;
         file.team.gramian_horizon = horizon;
-        if file.process.drones.is_some() {
-            file.process.theta = Some(theta);
+        if file.exogenous.drones.is_some() {
+            file.exogenous.theta = Some(theta);
         }
         file.failures.truncate(keep);
         if drop_edges {

@@ -35,6 +35,10 @@ use team_model::linalg::stack_rows;
 use team_model::scenario::RobotSpec;
 use team_model::sensors::set_members;
 use team_model::Scenario;
+use super::plot::{log_bounds, plot_error};
+use plotters::coord::combinators::IntoLogRange;
+use plotters::prelude::*;
+use reports::plotting::{register_fonts, FONT};
 
 /// Team sizes of a full run.
 pub const DEFAULT_ROBOTS: [usize; 4] = [9, 16, 32, 64];
@@ -222,7 +226,7 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     super::write_file(&files[0], &loop_csv(&rows))?;
     super::write_file(&files[1], &pieces_csv(&pieces))?;
     super::write_file(&files[2], &memory_csv(&rows))?;
-    super::plot::ticks_per_second(&files[3], &rows)?;
+    ticks_per_second(&files[3], &rows)?;
     let mut table = format!("resmon bench loop: generated teams with the paper's process, {ticks} lockstep ticks each, realtime {realtime_ticks} ticks\n");
     table.push_str(&super::machine_description());
     let spin = match args.spin_us {
@@ -759,6 +763,55 @@ fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize)
         ));
     }
     line
+}
+
+/// Lockstep ticks per second versus team size, with the targets as dashed marks.
+fn ticks_per_second(path: &Path, rows: &[LoopRow]) -> Result<(), BenchError> {
+    register_fonts();
+    let err = plot_error(path);
+    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(format!("{e:?}")))?;
+    let lockstep: Vec<&LoopRow> = rows.iter().filter(|r| r.mode == "lockstep").collect();
+    let n_max = lockstep.iter().map(|r| r.robots).max().unwrap_or(64).max(9) as f64;
+    let (y0, y1) = log_bounds(lockstep.iter().map(|r| r.ticks_per_s).chain([100.0, 1000.0]));
+    let mut chart = ChartBuilder::on(&root)
+        .caption("lockstep control loop: ticks per second", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..n_max * 1.1, (y0..y1).log_scale())
+        .map_err(|e| err(format!("{e:?}")))?;
+    chart
+        .configure_mesh()
+        .x_desc("robots N")
+        .y_desc("ticks per second")
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 15))
+        .draw()
+        .map_err(|e| err(format!("{e:?}")))?;
+    let blue = RGBColor(0, 114, 178);
+    let points: Vec<(f64, f64)> = lockstep.iter().map(|r| (r.robots as f64, r.ticks_per_s)).collect();
+    chart
+        .draw_series(LineSeries::new(points.clone(), blue.stroke_width(2)))
+        .map_err(|e| err(format!("{e:?}")))?
+        .label("measured")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+    chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, blue.filled()))).map_err(|e| err(format!("{e:?}")))?;
+    let red = RGBColor(213, 94, 0);
+    chart
+        .draw_series([(9.0, 1000.0), (64.0, 100.0)].map(|p| Cross::new(p, 7, red.stroke_width(2))))
+        .map_err(|e| err(format!("{e:?}")))?
+        .label("target (9: 1000/s, 64: 100/s)")
+        .legend(move |(x, y)| Cross::new((x + 10, y), 5, red.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(format!("{e:?}")))?;
+    root.present().map_err(|e| err(format!("{e:?}")))
 }
 
 #[cfg(test)]

@@ -27,6 +27,10 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use super::plot::{log_bounds, plot_error};
+use plotters::coord::combinators::IntoLogRange;
+use plotters::prelude::*;
+use reports::plotting::{register_fonts, FONT};
 
 /// Round trips measured per case unless `--iterations` says otherwise.
 pub const DEFAULT_ITERATIONS: usize = 100_000;
@@ -324,7 +328,7 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     let files = vec![out_dir.join("ipc.csv"), out_dir.join("ipc_one_way.csv"), out_dir.join("ipc.png")];
     super::write_file(&files[0], &csv(&rows, |r| &r.round_trip))?;
     super::write_file(&files[1], &csv(&rows, |r| &r.one_way))?;
-    super::plot::ipc_latency(&files[2], &rows)?;
+    ipc_latency(&files[2], &rows)?;
     let mut table = String::new();
     table.push_str(&format!("resmon bench ipc: {iterations} round trips per case after {} warm-up\n", plan.warmup));
     table.push_str(&super::machine_description());
@@ -917,6 +921,61 @@ fn echo_socket<T: BenchPayload>(args: &PeerArgs) -> Result<(), BenchError> {
         end.write_message(&msg)?;
         end.buffer = msg;
     }
+}
+
+const CASES: [(Transport, Wait, RGBColor); 4] = [
+    (Transport::Iceoryx2, Wait::Poll, RGBColor(0, 114, 178)),
+    (Transport::Iceoryx2, Wait::Block, RGBColor(86, 180, 233)),
+    (Transport::Uds, Wait::Poll, RGBColor(213, 94, 0)),
+    (Transport::Uds, Wait::Block, RGBColor(230, 159, 0)),
+];
+
+/// Two panels (median and 99th percentile round trip) over payload size, log-log.
+fn ipc_latency(path: &Path, rows: &[IpcRow]) -> Result<(), BenchError> {
+    register_fonts();
+    let err = plot_error(path);
+    let root = BitMapBackend::new(path, (1400, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(format!("{e:?}")))?;
+    let panels = root.split_evenly((1, 2));
+    let (x0, x1) = log_bounds(rows.iter().map(|r| r.payload.size() as f64));
+    let (y0, y1) = log_bounds(rows.iter().flat_map(|r| [r.round_trip.p50, r.round_trip.p99]));
+    let picks: [(&str, fn(&IpcRow) -> f64); 2] = [("median round trip", |r| r.round_trip.p50), ("99th percentile round trip", |r| r.round_trip.p99)];
+    for (panel, (title, pick)) in panels.iter().zip(picks) {
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, (FONT, 22))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+            .map_err(|e| err(format!("{e:?}")))?;
+        chart
+            .configure_mesh()
+            .x_desc("payload (bytes)")
+            .y_desc("latency (ns)")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()
+            .map_err(|e| err(format!("{e:?}")))?;
+        for (t, w, color) in CASES {
+            let mut points: Vec<(f64, f64)> = rows.iter().filter(|r| r.transport == t && r.wait == w).map(|r| (r.payload.size() as f64, pick(r))).collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            chart
+                .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
+                .map_err(|e| err(format!("{e:?}")))?
+                .label(format!("{} {}", t.name(), w.name()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(|e| err(format!("{e:?}")))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(format!("{e:?}")))?;
+    }
+    root.present().map_err(|e| err(format!("{e:?}")))
 }
 
 #[cfg(test)]

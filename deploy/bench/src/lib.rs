@@ -60,7 +60,7 @@ pub enum BenchError {
     #[error("{0}")]
     Controller(#[from] robot_agent::controller::ControllerError),
     #[error("{0}")]
-    Process(#[from] team_model::process::ProcessError),
+    Process(#[from] team_model::exogenous::ExogenousError),
     #[error("{0}")]
     Message(#[from] ipc_types::InvalidMessage),
     #[error("plot {path}: {message}")]

@@ -6,7 +6,7 @@ use nalgebra::DMatrix;
 use thiserror::Error;
 
 #[derive(Debug, Error, PartialEq)]
-pub enum ProcessError {
+pub enum ExogenousError {
     #[error("a cyclic-pursuit swarm needs at least 2 drones, got {0}")]
     TooFewDrones(usize),
     #[error("θ must be finite, got {0}")]
@@ -25,25 +25,25 @@ pub enum ProcessError {
 
 /// Continuous-time linear process ė = A_e e + B_e u_e (+ noise).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ProcessModel {
+pub struct ExogenousModel {
     pub a: DMatrix<f64>,
     pub b: DMatrix<f64>,
 }
 
-impl ProcessModel {
+impl ExogenousModel {
     /// An explicit (A_e, B_e), checked for shape and finiteness.
-    pub fn explicit(a: DMatrix<f64>, b: DMatrix<f64>) -> Result<Self, ProcessError> {
+    pub fn explicit(a: DMatrix<f64>, b: DMatrix<f64>) -> Result<Self, ExogenousError> {
         if a.nrows() != a.ncols() || a.nrows() == 0 {
-            return Err(ProcessError::NotSquare(a.nrows(), a.ncols()));
+            return Err(ExogenousError::NotSquare(a.nrows(), a.ncols()));
         }
         if b.nrows() != a.nrows() {
-            return Err(ProcessError::BadInputRows { expected: a.nrows(), got: b.nrows() });
+            return Err(ExogenousError::BadInputRows { expected: a.nrows(), got: b.nrows() });
         }
         if a.iter().any(|v| !v.is_finite()) {
-            return Err(ProcessError::NonFinite("A_e"));
+            return Err(ExogenousError::NonFinite("A_e"));
         }
         if b.iter().any(|v| !v.is_finite()) {
-            return Err(ProcessError::NonFinite("B_e"));
+            return Err(ExogenousError::NonFinite("B_e"));
         }
         Ok(Self { a, b })
     }
@@ -51,12 +51,12 @@ impl ProcessModel {
     /// The paper's swarm, eqs. (follower) and (leader): drone i pursues drone i−1 in the plane
     /// through R(θ) and follows its height; the leader pursues drone N_d in the plane and its
     /// height is driven by the scalar input u_e (B_e = unit vector on z_1).
-    pub fn cyclic_pursuit(drones: usize, theta: f64) -> Result<Self, ProcessError> {
+    pub fn cyclic_pursuit(drones: usize, theta: f64) -> Result<Self, ExogenousError> {
         if drones < 2 {
-            return Err(ProcessError::TooFewDrones(drones));
+            return Err(ExogenousError::TooFewDrones(drones));
         }
         if !theta.is_finite() {
-            return Err(ProcessError::BadTheta(theta));
+            return Err(ExogenousError::BadTheta(theta));
         }
         let n = 3 * drones;
         let (s, c) = theta.sin_cos();
@@ -89,16 +89,16 @@ impl ProcessModel {
     }
 
     /// Exact zero-order-hold discretisation: exp([[A, B], [0, 0]]·dt) = [[A_d, B_d], [0, I]].
-    pub fn discretise(&self, dt: f64) -> Result<(DMatrix<f64>, DMatrix<f64>), ProcessError> {
+    pub fn discretise(&self, dt: f64) -> Result<(DMatrix<f64>, DMatrix<f64>), ExogenousError> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(ProcessError::BadTimeStep(dt));
+            return Err(ExogenousError::BadTimeStep(dt));
         }
         let n = self.state_dim();
         let m = self.input_dim();
         let mut block = DMatrix::zeros(n + m, n + m);
         block.view_mut((0, 0), (n, n)).copy_from(&(&self.a * dt));
         block.view_mut((0, n), (n, m)).copy_from(&(&self.b * dt));
-        let e = crate::linalg::checked_exp(&block).ok_or(ProcessError::DiscretisationOverflow(dt))?;
+        let e = crate::linalg::checked_exp(&block).ok_or(ExogenousError::DiscretisationOverflow(dt))?;
         Ok((e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, m)).into_owned()))
     }
 }
@@ -121,7 +121,7 @@ mod tests {
 
     #[test]
     fn pursuit_matrix_matches_equations() {
-        let p = ProcessModel::cyclic_pursuit(3, 0.3).unwrap();
+        let p = ExogenousModel::cyclic_pursuit(3, 0.3).unwrap();
         let e = DVector::from_vec(vec![1.0, 2.0, 3.0, -1.0, 0.5, 2.0, 0.0, -2.0, 1.0]);
         let de = &p.a * &e;
         let (s, c) = 0.3f64.sin_cos();
@@ -141,7 +141,7 @@ mod tests {
 
     #[test]
     fn discretisation_matches_fine_euler_integration() {
-        let p = ProcessModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
+        let p = ExogenousModel::cyclic_pursuit(5, std::f64::consts::PI / 5.0).unwrap();
         let dt = 0.033;
         let (ad, bd) = p.discretise(dt).unwrap();
         // Integrate ė = A e + B u with a constant input by RK4 with 2000 sub-steps.
@@ -165,12 +165,12 @@ mod tests {
 
     #[test]
     fn rejects_bad_inputs() {
-        assert_eq!(ProcessModel::cyclic_pursuit(1, 0.1), Err(ProcessError::TooFewDrones(1)));
-        assert!(ProcessModel::cyclic_pursuit(3, f64::NAN).is_err());
-        assert!(ProcessModel::explicit(DMatrix::zeros(2, 3), DMatrix::zeros(2, 1)).is_err());
-        assert!(ProcessModel::explicit(DMatrix::zeros(2, 2), DMatrix::zeros(3, 1)).is_err());
-        let p = ProcessModel::cyclic_pursuit(2, 0.1).unwrap();
-        assert_eq!(p.discretise(0.0), Err(ProcessError::BadTimeStep(0.0)));
+        assert_eq!(ExogenousModel::cyclic_pursuit(1, 0.1), Err(ExogenousError::TooFewDrones(1)));
+        assert!(ExogenousModel::cyclic_pursuit(3, f64::NAN).is_err());
+        assert!(ExogenousModel::explicit(DMatrix::zeros(2, 3), DMatrix::zeros(2, 1)).is_err());
+        assert!(ExogenousModel::explicit(DMatrix::zeros(2, 2), DMatrix::zeros(3, 1)).is_err());
+        let p = ExogenousModel::cyclic_pursuit(2, 0.1).unwrap();
+        assert_eq!(p.discretise(0.0), Err(ExogenousError::BadTimeStep(0.0)));
     }
 
     #[test]
