@@ -151,7 +151,7 @@ impl Graph {
         if self.n <= 1 {
             return true;
         }
-        let all = if self.n == 128 { u128::MAX } else { (1u128 << self.n) - 1 };
+        let all = all_robots(self.n);
         let mut seen = 1u128;
         let mut frontier = 1u128;
         while frontier != 0 {

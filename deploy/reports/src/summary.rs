@@ -155,8 +155,7 @@ pub struct DesiredTeam {
 impl DesiredTeam {
     /// The scenario's initial graph and Γ, every robot alive.
     pub fn initial(s: &Scenario) -> Self {
-        let alive = if s.robot_count() >= 128 { u128::MAX } else { (1u128 << s.robot_count()) - 1 };
-        Self { graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive }
+        Self { graph: s.initial_graph.clone(), resources: s.initial_resources.clone(), alive: team_model::graph::all_robots(s.robot_count()) }
     }
 
     /// Applies one base-station record, as the station did: a team change removes before it
@@ -167,11 +166,11 @@ impl DesiredTeam {
         let valid = |[i, j]: [usize; 2]| (1..=n).contains(&i) && (1..=n).contains(&j);
         let (add, remove, add_first) = match b {
             BaseRecord::TeamChanged { added, removed, alive, .. } => {
-                self.alive = alive.iter().filter(|&&i| (1..=128).contains(&i)).fold(0u128, |m, i| m | 1u128 << (i - 1));
+                self.alive = alive.iter().filter(|&&i| (1..=team_model::MAX_ROBOTS).contains(&i)).fold(0u128, |m, i| m | 1u128 << (i - 1));
                 (added, removed, false)
             }
             BaseRecord::Fault { robot, sensor, added, removed, .. } => {
-                if let (Some(g), true) = (robot.checked_sub(1).and_then(|r| self.resources.get_mut(r)), (1..=32).contains(sensor)) {
+                if let (Some(g), true) = (robot.checked_sub(1).and_then(|r| self.resources.get_mut(r)), (1..=team_model::sensors::MAX_SENSOR_TYPES).contains(sensor)) {
                     *g &= !(1 << (sensor - 1));
                 }
                 (added, removed, true)
