@@ -16,7 +16,7 @@ fn workspace() -> PathBuf {
 }
 
 fn layout() -> String {
-    workspace().join("deploy/launch/hosts-paper.toml").display().to_string()
+    workspace().join("deploy/runner/launch/hosts-paper.toml").display().to_string()
 }
 
 /// Namespaces and per-host directories the run `pid` left (none once it ended, cleanly or not:

@@ -94,7 +94,7 @@ fn quick_loop_benchmark_produces_every_figure() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().unwrap();
     // The paper's three-host layout (its tunnel, resmon_tunnel, is in the binary directory).
-    let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/hosts-paper.toml");
+    let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-paper.toml");
     let args = LoopBenchArgs {
         quick: true,
         out: Some(out.path().to_path_buf()),
@@ -178,7 +178,7 @@ fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
         assert!(out.path().join(format!("run-lockstep-3/data/{process}.stats.json")).is_file(), "{process}");
     }
 
-    let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/hosts-paper.toml")), ..args };
+    let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-paper.toml")), ..args };
     let e = control_loop::run(&with_hosts).unwrap_err().to_string();
     assert!(e.contains("--spin-us") && e.contains("--hosts"), "{e}");
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());

@@ -1,5 +1,5 @@
 //! Malformed input for the launch-file parser and every command line:
-//! - random mutations of `deploy/launch/paper.toml` (a key deleted, a value of another type,
+//! - random mutations of `deploy/runner/launch/paper.toml` (a key deleted, a value of another type,
 //!   bad numbers and templates, duplicated processes) end in an error naming the field, or in a
 //!   launch file whose expansion is consistent;
 //! - random template strings expand exactly as an independent reference renderer says;

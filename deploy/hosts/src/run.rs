@@ -360,7 +360,7 @@ mod tests {
 
     #[test]
     fn a_host_not_in_the_layout_or_an_address_for_one_is_refused_before_anything_starts() {
-        let layout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/hosts-paper.toml");
+        let layout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-paper.toml");
         let args = |name: &str, addresses: Vec<(String, IpAddr)>| HostArgs { name: name.into(), layout: layout.clone(), prefix: "p1".into(), scenario: None, run_dir: None, mode: Mode::Lockstep, policy: Policy::Exact, bin_dir: None, addresses };
         let err = run_host(&args("nosuch", vec![])).expect_err("unknown host").to_string();
         assert!(err.contains("no host `nosuch` in the layout (hosts: base, team-a, team-b)"), "{err}");

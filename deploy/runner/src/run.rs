@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// The launch file of the paper experiment (any scenario: agents expand per robot).
-pub const DEFAULT_LAUNCH_TOML: &str = include_str!("../../launch/paper.toml");
+pub const DEFAULT_LAUNCH_TOML: &str = include_str!("../launch/paper.toml");
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
@@ -45,7 +45,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub cpu_latency: supervisor::cpu_latency::CpuLatencyArg,
     /// Spread the process set over simulated hosts: a host layout (a launch file with `[tunnel]`
-    /// and `[[host]]` tables, see deploy/launch/hosts-paper.toml). Each host becomes a network
+    /// and `[[host]]` tables, see deploy/runner/launch/hosts-paper.toml). Each host becomes a network
     /// namespace of this machine with its own shared memory, joined to the others by veth pairs
     /// and iceoryx2's zenoh link tunnel; needs root and iproute2.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "launch")]

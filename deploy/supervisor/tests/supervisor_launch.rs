@@ -7,7 +7,7 @@ use std::time::Duration;
 use supervisor::launch::{ForEach, LaunchError, LaunchFile, RestartPolicy};
 
 fn paper_path() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/paper.toml")
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/paper.toml")
 }
 
 fn vars(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
