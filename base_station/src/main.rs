@@ -3,7 +3,7 @@
 
 use base_station::journal::Journal;
 use planner::Policy;
-use base_station::protocol::{Output, Saved, StationConfig, StationProtocol, Waiting};
+use base_station::protocol::{plan_delay, robot_lost_grace, Output, Saved, StationConfig, StationProtocol, Waiting, PLAN_DELAY_ENV};
 use base_station::station::StationCore;
 use clap::Parser;
 use iceoryx2::prelude::*;
@@ -13,7 +13,7 @@ use runtime::wait::{WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, BaseDecision, DesiredGraph, FaultAck, FaultReport, ValidationContext, WorldTick};
 use runtime::{Inbox, Outbox};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tracing::warn;
 
 #[derive(Debug, Parser)]
@@ -28,9 +28,6 @@ struct Args {
     #[arg(long, default_value_t = 3.0)]
     robot_lost_grace_s: f64,
 }
-
-/// Chaos testing (`resmon chaos`): milliseconds to pause between accepting a fault and deciding it.
-const CHAOS_PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
 
 fn main() -> ExitCode {
     init_logging();
@@ -49,11 +46,8 @@ struct Outlets {
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    // Checked before any IPC resource exists; a finite value beyond `Duration` is refused too.
-    let grace = Some(args.robot_lost_grace_s)
-        .filter(|g| g.is_finite() && *g > 0.0)
-        .and_then(|g| Duration::try_from_secs_f64(g).ok())
-        .ok_or_else(|| format!("--robot-lost-grace-s must be a positive number of seconds, got {}", args.robot_lost_grace_s))?;
+    let grace = robot_lost_grace(args.robot_lost_grace_s)?;
+    let plan_delay = plan_delay(std::env::var(PLAN_DELAY_ENV).ok().as_deref())?;
     let mut shell = ProcessShell::start(&args.common, BASE_STATION_PROCESS)?;
     let ctx = shell.ctx.clone();
     let graph = Outbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
@@ -69,8 +63,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let waiter = shell.waiter(&waitset, &[&ticks_in, &statuses_in])?;
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let records = JsonlWriter::append(&records_path)?;
-    let plan_delay = std::env::var(CHAOS_PLAN_DELAY_ENV).map_or(Ok(0), |v| v.parse::<u64>().map_err(|e| format!("{CHAOS_PLAN_DELAY_ENV}={v:?}: {e}")));
-    let plan_delay = Duration::from_millis(plan_delay?);
     let (journal, entries) = Journal::open(&data_path(shell.run_dir(), "base.journal"))?;
     // A fresh journal: a fresh run, nothing to restore.
     let recorded = if entries.is_empty() { Vec::new() } else { read_jsonl::<BaseRecord>(&records_path)? };

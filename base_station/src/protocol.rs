@@ -39,6 +39,24 @@ pub struct StationConfig {
     pub plan_delay: Duration,
 }
 
+/// Chaos testing (`resmon chaos`): milliseconds to pause between accepting a fault and deciding
+/// it, so that a kill can land mid-plan.
+pub const PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
+
+/// `--robot-lost-grace-s`: a positive number of seconds a `Duration` holds, checked before any
+/// IPC resource exists.
+pub fn robot_lost_grace(seconds: f64) -> Result<Duration, String> {
+    Some(seconds)
+        .filter(|g| g.is_finite() && *g > 0.0)
+        .and_then(|g| Duration::try_from_secs_f64(g).ok())
+        .ok_or_else(|| format!("--robot-lost-grace-s must be a positive number of seconds, got {seconds}"))
+}
+
+/// The pause of [`PLAN_DELAY_ENV`], given its value if set: none when unset.
+pub fn plan_delay(value: Option<&str>) -> Result<Duration, String> {
+    value.map_or(Ok(Duration::ZERO), |v| v.parse::<u64>().map(Duration::from_millis).map_err(|e| format!("{PLAN_DELAY_ENV}={v:?}: {e}")))
+}
+
 /// Something the process is to do, in the order given. A failure of one that is not marked as
 /// harmless stops the station before the next: nothing is acknowledged that is not on disk.
 #[derive(Debug, Clone, PartialEq)]

@@ -34,6 +34,16 @@ pub struct RecorderConfig {
     pub stats_wait: Duration,
 }
 
+/// `--stats-wait-s`: a non-negative number of seconds a `Duration` holds.
+pub fn stats_wait(seconds: f64) -> Result<Duration, String> {
+    Duration::try_from_secs_f64(seconds).map_err(|_| format!("--stats-wait-s must be a non-negative number, got {seconds}"))
+}
+
+/// `--queue-capacity`: at least one message may wait for the writer.
+pub fn queue_capacity(messages: usize) -> Result<usize, String> {
+    if messages == 0 { Err("--queue-capacity must be at least 1".into()) } else { Ok(messages) }
+}
+
 /// Something the process is to do, in the order given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {

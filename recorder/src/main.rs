@@ -10,13 +10,13 @@ use runtime::shell::{CommonArgs, ProcessShell, init_logging};
 use runtime::wait::{WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use runtime::{Inbox, InboxStats, Outbox, SenderInboxes};
-use recorder::core::{Output, RecorderConfig, RecorderCore, Waiting, run_facts};
+use recorder::core::{Output, RecorderConfig, RecorderCore, Waiting, queue_capacity, run_facts, stats_wait};
 use recorder::writer::WriterThread;
 use recorder::{RECORDER_METADATA, RECORDING_FILE, STATS_METADATA};
 use std::fs::File;
 use std::io::BufWriter;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tracing::info;
 
 #[derive(Debug, Parser)]
@@ -89,16 +89,13 @@ impl Inboxes {
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    let stats_wait = Duration::try_from_secs_f64(args.stats_wait_s).map_err(|_| format!("--stats-wait-s must be a non-negative number, got {}", args.stats_wait_s))?;
-    if args.queue_capacity == 0 {
-        return Err("--queue-capacity must be at least 1".into());
-    }
+    let (stats_wait, queue_capacity) = (stats_wait(args.stats_wait_s)?, queue_capacity(args.queue_capacity)?);
     let mut shell = ProcessShell::start(&args.common, RECORDER_PROCESS)?;
     let (s, run_dir, ctx) = (shell.scenario.clone(), shell.run_dir().to_path_buf(), shell.ctx);
     let (scenario, path) = (&args.common.scenario, run_dir.join(RECORDING_FILE));
     let scenario_text = std::fs::read_to_string(scenario).map_err(|e| format!("cannot read {}: {e}", scenario.display()))?;
     let facts = run_facts(&scenario.display().to_string(), &s, args.common.mode, &args.common.prefix);
-    let writer_thread = WriterThread::create(&path, s.file.team.time_step, &scenario_text, facts, args.queue_capacity)?;
+    let writer_thread = WriterThread::create(&path, s.file.team.time_step, &scenario_text, facts, queue_capacity)?;
 
     let inboxes = Inboxes::open(&shell)?;
     let config = RecorderConfig { robots: s.robot_count(), ctx, stats_wait };

@@ -9,7 +9,7 @@ use runtime::wait::{WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, SharedMeasurement, VelocityCommand, WorldTick};
 use runtime::{Doorbell, Inbox, Outbox, SenderInboxes};
 use robot_agent::agent::{AgentCore, AgentState};
-use robot_agent::protocol::{restore, AgentConfig, AgentProtocol, Output, Saved, Waiting};
+use robot_agent::protocol::{restore, robot_index, AgentConfig, AgentProtocol, Output, Saved, Waiting};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -46,11 +46,10 @@ struct Outlets {
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let robot = args.robot;
-    let in_team = |s: &team_model::Scenario| {
-        if (1..=s.robot_count()).contains(&robot) { Ok(()) } else { Err(format!("--robot {robot} is not in the scenario's team 1..={}", s.robot_count())) }
-    };
+    let in_team = |s: &team_model::Scenario| robot_index(robot, s.robot_count()).map(drop);
     let mut shell = ProcessShell::start_checked(&args.common, &agent_process(robot), in_team)?;
-    let (s, ctx, me) = (shell.scenario.clone(), shell.ctx.clone(), robot - 1);
+    let (s, ctx) = (shell.scenario.clone(), shell.ctx.clone());
+    let me = robot_index(robot, s.robot_count())?;
     let mut core = AgentCore::new(&s, me)?;
     let records_path = data_path(shell.run_dir(), &format!("{}.jsonl", agent_process(robot)));
     let state_path = data_path(shell.run_dir(), &format!("{}.state.json", agent_process(robot)));

@@ -27,6 +27,12 @@ pub const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
 /// How long to wait for the next tick before checking again (the world may still be starting).
 pub const IDLE_WAIT: Duration = Duration::from_secs(1);
 
+/// The 0-based index of `--robot ROBOT` (1-based, as in the scenario) in a team of
+/// `robot_count`, or why it is not in the team.
+pub fn robot_index(robot: usize, robot_count: usize) -> Result<usize, String> {
+    if (1..=robot_count).contains(&robot) { Ok(robot - 1) } else { Err(format!("--robot {robot} is not in the scenario's team 1..={robot_count}")) }
+}
+
 /// How the process runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AgentConfig {

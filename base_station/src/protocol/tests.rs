@@ -405,3 +405,16 @@ fn messages_naming_robots_or_sensors_beyond_the_team_are_ignored() {
     st.advance(t0);
     assert_eq!(kinds(&drain(&mut st)), ["graph"]);
 }
+
+#[test]
+fn the_grace_period_and_the_plan_delay_are_checked_with_clear_errors() {
+    assert_eq!(robot_lost_grace(3.0), Ok(Duration::from_secs(3)));
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e30] {
+        let e = robot_lost_grace(bad).unwrap_err();
+        assert!(e.contains("--robot-lost-grace-s") && e.contains(&bad.to_string()), "{e}");
+    }
+    assert_eq!(plan_delay(None), Ok(Duration::ZERO));
+    assert_eq!(plan_delay(Some("250")), Ok(Duration::from_millis(250)));
+    let e = plan_delay(Some("soon")).unwrap_err();
+    assert!(e.contains(PLAN_DELAY_ENV) && e.contains("\"soon\""), "{e}");
+}

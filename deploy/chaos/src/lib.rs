@@ -57,7 +57,7 @@ pub const POLL: Duration = Duration::from_millis(2);
 /// The pause `base-planning` runs put between accepting and deciding a fault.
 pub const PLAN_DELAY: Duration = Duration::from_millis(600);
 /// The environment variable the base station reads for that pause (chaos testing only).
-pub const PLAN_DELAY_ENV: &str = "RESMON_CHAOS_PLAN_DELAY_MS";
+pub use base_station::protocol::PLAN_DELAY_ENV;
 /// A status with this tick is an agent's hello, not an answer to a tick.
 const HELLO_TICK: u64 = u64::MAX;
 

@@ -182,3 +182,14 @@ fn the_closing_metadata_counts_every_topic_and_the_recorders_stats() {
     let keys: Vec<&str> = e.recorder.keys().map(String::as_str).collect();
     assert_eq!(keys, ["agent_stream_gaps", "ended_by", "queue_full", "topics", "world_stream_gaps", "write_failures"]);
 }
+
+#[test]
+fn the_stats_wait_and_the_queue_capacity_are_checked_with_clear_errors() {
+    assert_eq!(stats_wait(5.0), Ok(Duration::from_secs(5)));
+    assert_eq!(stats_wait(0.0), Ok(Duration::ZERO));
+    for bad in [-1.0, f64::NAN, f64::INFINITY, 1e30] {
+        assert!(stats_wait(bad).unwrap_err().contains("--stats-wait-s"), "{bad}");
+    }
+    assert_eq!(queue_capacity(1), Ok(1));
+    assert!(queue_capacity(0).unwrap_err().contains("--queue-capacity"));
+}

@@ -352,3 +352,13 @@ fn a_restarted_agent_restores_its_fault_state_and_last_estimate() {
     assert_eq!(restore(&mut AgentCore::new(&s, 6).unwrap(), &short), Restored::default());
     assert_eq!(saved.state.unwrap().pending, vec![OutgoingReport { sensor: 3, detected_tick: 150, report_id: 1 }]);
 }
+
+#[test]
+fn a_robot_id_outside_the_team_is_named_in_the_error() {
+    assert_eq!(robot_index(1, 9), Ok(0));
+    assert_eq!(robot_index(9, 9), Ok(8));
+    for bad in [0, 10] {
+        let e = robot_index(bad, 9).unwrap_err();
+        assert!(e.contains(&format!("--robot {bad}")) && e.contains("1..=9"), "{e}");
+    }
+}
