@@ -21,7 +21,10 @@
 pub mod core;
 pub mod gaps;
 pub mod json;
+pub mod layout;
+pub mod live;
 pub mod recording;
+pub mod scene;
 pub mod schema;
 pub mod writer;
 

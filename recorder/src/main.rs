@@ -11,7 +11,9 @@ use runtime::wait::{WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, VelocityCommand, WorldTick, WorldTruth};
 use runtime::{Inbox, InboxStats, Outbox, SenderInboxes};
 use recorder::core::{Output, RecorderConfig, RecorderCore, Waiting, queue_capacity, run_facts, stats_wait};
-use recorder::writer::WriterThread;
+use recorder::live::LiveScene;
+use recorder::scene::SceneBuilder;
+use recorder::writer::{Scene, WriterThread};
 use recorder::{RECORDER_METADATA, RECORDING_FILE, STATS_METADATA};
 use std::fs::File;
 use std::io::BufWriter;
@@ -32,6 +34,10 @@ struct Args {
     /// and counted. The paper run has about 31,000 messages in all.
     #[arg(long, default_value_t = 65536)]
     queue_capacity: usize,
+    /// Also serve the recording's scene channels live, over the Foxglove WebSocket protocol, on
+    /// this address.
+    #[arg(long, value_name = "ADDR:PORT")]
+    foxglove: Option<std::net::SocketAddr>,
 }
 
 fn main() -> ExitCode {
@@ -95,7 +101,14 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (scenario, path) = (&args.common.scenario, run_dir.join(RECORDING_FILE));
     let scenario_text = std::fs::read_to_string(scenario).map_err(|e| format!("cannot read {}: {e}", scenario.display()))?;
     let facts = run_facts(&scenario.display().to_string(), &s, args.common.mode, &args.common.prefix);
-    let writer_thread = WriterThread::create(&path, s.file.team.time_step, &scenario_text, facts, queue_capacity)?;
+    let layout = run_dir.join(recorder::layout::LAYOUT_FILE);
+    std::fs::write(&layout, recorder::layout::layout_text(s.robot_count(), 0)).map_err(|e| format!("cannot write {}: {e}", layout.display()))?;
+    let builder = SceneBuilder::new(&s);
+    let live = args.foxglove.map(|addr| LiveScene::start(addr, builder.channels(), s.file.team.time_step)).transpose()?;
+    if let (Some(live), Some(addr)) = (&live, args.foxglove) {
+        info!("serving the scene on ws://{}:{}", addr.ip(), live.port());
+    }
+    let writer_thread = WriterThread::create(&path, s.file.team.time_step, &scenario_text, facts, Scene { builder, live }, queue_capacity)?;
 
     let inboxes = Inboxes::open(&shell)?;
     let config = RecorderConfig { robots: s.robot_count(), ctx, stats_wait };

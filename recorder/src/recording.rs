@@ -3,6 +3,7 @@
 //! metadata records, so that `resmon replay` needs nothing but the file.
 
 use crate::json::*;
+use crate::scene::{SceneChannel, SceneMessage};
 use crate::schema::{recorded_channels, schema, schema_name, topic};
 use ipc_types::Channel;
 use std::borrow::Cow;
@@ -108,6 +109,8 @@ pub enum RecordingError {
     Json { topic: String, source: serde_json::Error },
     #[error("time step {0} s is not a positive finite number")]
     TimeStep(f64),
+    #[error("scene message on channel {0}, which the recording never added")]
+    UnknownSceneChannel(usize),
 }
 
 /// Simulated time of `tick` in nanoseconds: tick × dt.
@@ -122,6 +125,9 @@ pub struct RecordingWriter<W: Write + Seek> {
     time_step_s: f64,
     channel_ids: [u16; Channel::ALL.len()],
     written: [u64; Channel::ALL.len()],
+    /// The scene's channels, by [`SceneMessage::channel`], and messages written on each.
+    scene_ids: Vec<u16>,
+    scene_written: Vec<u64>,
 }
 
 fn index(channel: Channel) -> usize {
@@ -143,7 +149,29 @@ impl<W: Write + Seek> RecordingWriter<W> {
             let schema_id = mcap.add_schema(schema_name(channel), "jsonschema", &text)?;
             channel_ids[index(channel)] = mcap.add_channel(schema_id, &topic(channel), "json", &BTreeMap::new())?;
         }
-        Ok(Self { mcap, time_step_s, channel_ids, written: [0; Channel::ALL.len()] })
+        Ok(Self { mcap, time_step_s, channel_ids, written: [0; Channel::ALL.len()], scene_ids: vec![], scene_written: vec![] })
+    }
+
+    /// Adds the scene's channels (see [`crate::scene`]), in the order its messages index them.
+    pub fn add_scene_channels(&mut self, channels: &[SceneChannel]) -> Result<(), RecordingError> {
+        for c in channels {
+            let schema_id = self.mcap.add_schema(&c.schema.name, &c.schema.encoding, &c.schema.data)?;
+            self.scene_ids.push(self.mcap.add_channel(schema_id, &c.topic, c.message_encoding, &c.metadata)?);
+            self.scene_written.push(0);
+        }
+        Ok(())
+    }
+
+    /// Writes one scene message at its simulated time.
+    pub fn write_scene(&mut self, m: &SceneMessage) -> Result<(), RecordingError> {
+        let (Some(&channel_id), Some(written)) = (self.scene_ids.get(m.channel), self.scene_written.get_mut(m.channel)) else {
+            return Err(RecordingError::UnknownSceneChannel(m.channel));
+        };
+        let time = tick_time_ns(m.tick, self.time_step_s);
+        let header = mcap::records::MessageHeader { channel_id, sequence: *written as u32, log_time: time, publish_time: time };
+        self.mcap.write_to_known_channel(&header, &m.data)?;
+        *written += 1;
+        Ok(())
     }
 
     /// Attaches the run's scenario TOML.

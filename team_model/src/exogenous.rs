@@ -103,6 +103,25 @@ impl ExogenousModel {
     }
 }
 
+/// Mean absolute estimation error per axis (x, y, z over the drones), or over the whole state
+/// (all three the same) for an explicit process.
+pub fn axis_errors(estimate: &[f64], truth: &[f64], drones: Option<usize>) -> [f64; 3] {
+    let n = estimate.len().min(truth.len());
+    match drones {
+        Some(d) if d > 0 && n == 3 * d => {
+            let mut e = [0.0; 3];
+            for k in 0..n {
+                e[k % 3] += (estimate[k] - truth[k]).abs() / d as f64;
+            }
+            e
+        }
+        _ => {
+            let m = (0..n).map(|k| (estimate[k] - truth[k]).abs()).sum::<f64>() / n.max(1) as f64;
+            [m; 3]
+        }
+    }
+}
+
 /// Initial drone state of the paper's experiment: drones evenly spaced on a circle (drone 1 at
 /// angle 0), all at the same height.
 pub fn circle_formation(drones: usize, radius: f64, center: [f64; 2], height: f64) -> Vec<f64> {

@@ -53,11 +53,11 @@ pub fn estimation_error_size(rows: usize) -> (u32, u32) {
 /// An edge of the desired graph whose robots are within Δ.
 pub const EDGE_COLOR: RGBColor = RGBColor(60, 60, 60);
 /// Edges added by the latest reconfiguration.
-pub const ADDED_EDGE_COLOR: RGBColor = RGBColor(214, 39, 40);
+pub const ADDED_EDGE_COLOR: RGBColor = rgb(recorder::scene::ADDED_EDGE_RGB);
 /// Edges removed by the latest reconfiguration.
 pub const REMOVED_EDGE_COLOR: RGBColor = RGBColor(165, 165, 165);
-/// A failed sensor's slice (bluish, so no anti-aliased black text produces it).
-pub const FAILED_SENSOR_COLOR: RGBColor = RGBColor(198, 200, 210);
+/// A failed sensor's slice.
+pub const FAILED_SENSOR_COLOR: RGBColor = rgb(recorder::scene::FAILED_SENSOR_RGB);
 /// The Δ range circles.
 pub const RANGE_COLOR: RGBColor = RGBColor(120, 150, 205);
 /// The fault-to-assembly intervals of the time plots.
@@ -78,34 +78,18 @@ const AXIS_FONT: u32 = 20;
 const TITLE_FONT: u32 = 24;
 const LEGEND_FONT: u32 = 18;
 
-const TAB10: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(35, 35, 35),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+const fn rgb([r, g, b]: [u8; 3]) -> RGBColor {
+    RGBColor(r, g, b)
+}
 
-/// The colour of sensor `k` (0-based): five distinct colours for the paper's five sensors,
-/// none of them red (the added edges) or grey (failed).
+/// The colour of sensor `k` (0-based), as in the recording's 3D scene.
 pub fn sensor_color(k: usize) -> RGBColor {
-    const SENSORS: [RGBColor; 8] = [TAB10[0], TAB10[1], TAB10[2], TAB10[4], TAB10[9], TAB10[5], TAB10[6], TAB10[8]];
-    SENSORS.get(k).copied().unwrap_or_else(|| palette_color(k))
+    rgb(recorder::scene::sensor_rgb(k))
 }
 
 /// The colour of robot `i` (0-based) in the time plots.
 pub fn robot_color(i: usize) -> RGBColor {
-    TAB10.get(i).copied().unwrap_or_else(|| palette_color(i))
-}
-
-fn palette_color(k: usize) -> RGBColor {
-    let (r, g, b) = Palette99::pick(k).rgb();
-    RGBColor(r, g, b)
+    rgb(recorder::scene::robot_rgb(i))
 }
 
 fn de(e: impl std::fmt::Display) -> String {

@@ -119,24 +119,7 @@ pub fn latest_per_tick(records: Vec<AgentRecord>) -> Vec<AgentRecord> {
     by_tick.into_values().collect()
 }
 
-/// Mean absolute estimation error per axis (x, y, z over the drones), or over the whole state
-/// (all three the same) for an explicit process.
-pub fn axis_errors(estimate: &[f64], truth: &[f64], drones: Option<usize>) -> [f64; 3] {
-    let n = estimate.len().min(truth.len());
-    match drones {
-        Some(d) if d > 0 && n == 3 * d => {
-            let mut e = [0.0; 3];
-            for k in 0..n {
-                e[k % 3] += (estimate[k] - truth[k]).abs() / d as f64;
-            }
-            e
-        }
-        _ => {
-            let m = (0..n).map(|k| (estimate[k] - truth[k]).abs()).sum::<f64>() / n.max(1) as f64;
-            [m; 3]
-        }
-    }
-}
+pub use team_model::exogenous::axis_errors;
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     let (sum, count) = v.fold((0.0, 0usize), |(s, c), x| (s + x, c + 1));
