@@ -406,6 +406,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         prefix: Some(guard.prefix.clone()),
         cpu_latency: Default::default(),
         hosts: hosts.map(Path::to_path_buf),
+        foxglove: None,
     };
     let result = hosts::run(&args);
     let sampled = sampler.finish();

@@ -3,6 +3,7 @@
 //! to its crate (runner, hosts, reports, bench, chaos).
 
 pub mod cmd_journal;
+pub mod cmd_layout;
 pub mod cmd_model;
 pub mod cmd_plan;
 pub mod cmd_study;

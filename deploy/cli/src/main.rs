@@ -1,7 +1,7 @@
 //! `resmon`: run the resilient-monitoring process set, inspect scenarios, plan, study, benchmark.
 
 use clap::{Parser, Subcommand};
-use deploy::{cmd_journal, cmd_model, cmd_plan, cmd_study};
+use deploy::{cmd_journal, cmd_layout, cmd_model, cmd_plan, cmd_study};
 use hosts::bridge_config;
 use std::process::ExitCode;
 
@@ -34,6 +34,10 @@ enum Command {
     Chaos(chaos::ChaosArgs),
     /// Print a base station's journal (a run directory, or the journal file itself).
     Journal(cmd_journal::JournalArgs),
+    /// Draw the top view of a recording's 3D scene at one tick (a PNG), as a viewer shows it.
+    Scene(reports::scene_view::SceneArgs),
+    /// Print the Foxglove layout of a team's scene (3D panel, λ_min and error plots, phase, log).
+    Layout(cmd_layout::LayoutArgs),
     /// Regenerate a run's summary, time series and figures from its recording (RUN_DIR/run.mcap) alone.
     Replay(reports::replay::ReplayArgs),
     /// Print the iceoryx2 configuration (TOML) of one domain of a run, for a bridge that reads
@@ -60,6 +64,8 @@ fn main() -> ExitCode {
         }),
         Command::Journal(args) => cmd_journal::run(args).map_err(Into::into),
         Command::Replay(args) => reports::replay::run(args).map_err(Into::into),
+        Command::Layout(args) => cmd_layout::run(args).map_err(Into::into),
+        Command::Scene(args) => reports::scene_view::run(args).map_err(Into::into),
         Command::Iceoryx2Config(args) => bridge_config::run(args),
     };
     match result {

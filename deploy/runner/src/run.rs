@@ -10,6 +10,7 @@ use planner::Policy;
 use runtime::shell::Mode;
 use std::collections::BTreeMap;
 use std::io::{BufRead, IsTerminal, Write};
+use std::net::{SocketAddr, TcpListener};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -50,6 +51,10 @@ pub struct RunArgs {
     /// and iceoryx2's zenoh link tunnel; needs root and iproute2.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "launch")]
     pub hosts: Option<PathBuf>,
+    /// Serve the team's 3D scene live to Foxglove or Lichtblick (WebSocket protocol, from the
+    /// recorder) on this address; open `ws://ADDR:PORT` with RUN_DIR/resmon-layout.json.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = recorder::live::DEFAULT_ADDR, conflicts_with = "hosts")]
+    pub foxglove: Option<SocketAddr>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -72,6 +77,20 @@ pub enum RunError {
     Interrupted,
     #[error("{0}")]
     CpuLatency(#[from] supervisor::cpu_latency::CpuLatencyError),
+    #[error("--foxglove {addr}: {message}")]
+    Foxglove { addr: SocketAddr, message: String },
+}
+
+/// Whether the live scene's address can be served: checked before anything starts.
+pub fn check_scene_address(addr: SocketAddr) -> Result<(), RunError> {
+    TcpListener::bind(addr).map(drop).map_err(|e| RunError::Foxglove { addr, message: format!("cannot listen there: {e}") })
+}
+
+/// Adds the live scene's address to the recorder's arguments (the recorder serves it).
+pub fn serve_scene(specs: &mut [supervisor::launch::ProcessSpec], addr: SocketAddr) -> Result<(), RunError> {
+    let recorder = specs.iter_mut().find(|p| p.name == runtime::records::RECORDER_PROCESS).ok_or(RunError::Foxglove { addr, message: "the launch file has no recorder process to serve the scene".into() })?;
+    recorder.args.extend(["--foxglove".to_string(), addr.to_string()]);
+    Ok(())
 }
 
 /// A run prefix unique on this host: pid and clock.
@@ -141,6 +160,9 @@ pub fn robot_ids(scenario: &team_model::Scenario) -> Vec<u32> {
 /// is not looked at: `hosts::run` spreads a run over simulated hosts.
 pub fn run_on_this_host(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> {
     let scenario = team_model::embedded::load_scenario(args.scenario.as_deref())?;
+    if let Some(addr) = args.foxglove {
+        check_scene_address(addr)?;
+    }
     let launch = match &args.launch {
         Some(p) => LaunchFile::load(p)?,
         None => LaunchFile::from_toml_str(DEFAULT_LAUNCH_TOML)?,
@@ -156,7 +178,10 @@ pub fn run_on_this_host(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> 
 
     let vars = launch_vars(&launch, &scenario_path, &run_dir, &prefix, args.mode, &args.policy)?;
     let ids = robot_ids(&scenario);
-    let specs = launch.expand(&vars, &ids)?;
+    let mut specs = launch.expand(&vars, &ids)?;
+    if let Some(addr) = args.foxglove {
+        serve_scene(&mut specs, addr)?;
+    }
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     install_signal_handlers()?;
     // Held until the run returns; the kernel drops it if resmon dies.
@@ -168,6 +193,9 @@ pub fn run_on_this_host(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> 
     let mut handle = Supervisor::start(specs, options)?;
     if !args.quiet {
         println!("resmon run: {} robots, {} ticks, {} mode, outputs in {}", scenario.robot_count(), scenario.file.team.ticks, args.mode, run_dir.display());
+        if let Some(addr) = args.foxglove {
+            println!("resmon run: the scene is served on ws://{addr}; open it in Foxglove with {}", run_dir.join(recorder::layout::LAYOUT_FILE).display());
+        }
     }
 
     // Progress until the world finishes (or the supervisor gives up / a signal arrives).
