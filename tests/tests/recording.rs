@@ -18,13 +18,14 @@ use std::time::Duration;
 
 const TOPICS: [&str; 9] = ["/world/tick", "/world/truth", "/agent/command", "/agent/measurement", "/agent/status", "/base/fault_report", "/base/fault_ack", "/base/desired_graph", "/base/decision"];
 
-/// Every message of a recording as (topic, log time, JSON), read with the MCAP crate alone.
+/// Every message of a recording's resmon topics as (topic, log time, JSON), read with the MCAP
+/// crate alone (the scene's channels are checked by tests/foxglove.rs).
 fn messages(bytes: &[u8]) -> Vec<(String, u64, Value)> {
     mcap::MessageStream::new(bytes)
         .expect("an MCAP file")
-        .map(|m| {
+        .filter_map(|m| {
             let m = m.expect("a readable message");
-            (m.channel.topic.clone(), m.log_time, serde_json::from_slice(&m.data).expect("JSON message"))
+            TOPICS.contains(&m.channel.topic.as_str()).then(|| (m.channel.topic.clone(), m.log_time, serde_json::from_slice(&m.data).expect("JSON message")))
         })
         .collect()
 }
@@ -48,9 +49,11 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     // One channel per topic, each with its JSON Schema.
     let bytes = std::fs::read(a.join("run.mcap")).expect("the run wrote run.mcap");
     let summary = mcap::Summary::read(&bytes).unwrap().expect("the recording is finished: it has a summary section");
-    let by_topic: BTreeMap<String, u16> = summary.channels.values().map(|c| (c.topic.clone(), c.id)).collect();
+    let (resmon, scene): (Vec<_>, Vec<_>) = summary.channels.values().partition(|c| recorder::schema::channel_of_topic(&c.topic).is_some());
+    let by_topic: BTreeMap<String, u16> = resmon.iter().map(|c| (c.topic.clone(), c.id)).collect();
     assert_eq!(by_topic.keys().map(String::as_str).collect::<BTreeSet<_>>(), TOPICS.into_iter().collect());
-    for c in summary.channels.values() {
+    assert!(scene.iter().all(|c| c.topic == "/tf" || c.topic.starts_with("/scene/")), "the other channels are the scene's");
+    for c in resmon {
         assert_eq!(c.message_encoding, "json", "{}", c.topic);
         let schema = c.schema.as_ref().unwrap_or_else(|| panic!("{} has no schema", c.topic));
         assert_eq!(schema.encoding, "jsonschema", "{}", c.topic);
