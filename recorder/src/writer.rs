@@ -121,7 +121,7 @@ fn write_scene<W: Write + Seek>(writer: &mut RecordingWriter<W>, scene: &mut Sce
         if let Err(e) = writer.write_scene(&m) {
             fail(e);
         }
-        if let Some(live) = &scene.live {
+        if let Some(live) = &mut scene.live {
             live.log(&m);
         }
     }
