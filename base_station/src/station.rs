@@ -156,7 +156,7 @@ impl StationCore {
         }
         self.alive = alive;
         let mut req = PlanRequest::new(&self.model, &self.resources, &self.graph);
-        req.alive = Some(alive);
+        req.alive = Some(alive.into());
         let positions: Vec<[f64; 2]> = poses.iter().map(|p| reference_point(*p)).collect();
         req.positions = (positions.len() == self.graph.n()).then_some(&positions[..]);
         let (added, removed) = match plan(&req, &self.policy) {
@@ -193,7 +193,7 @@ impl StationCore {
         self.resources[f.robot] &= !(1 << f.sensor);
         let positions: Vec<[f64; 2]> = poses.iter().map(|p| reference_point(*p)).collect();
         let mut req = PlanRequest::new(&self.model, &self.resources, &self.graph);
-        req.alive = Some(self.alive);
+        req.alive = Some(self.alive.into());
         req.faulty_robot = Some(f.robot);
         req.positions = (positions.len() == self.graph.n()).then_some(&positions[..]);
         let started = std::time::Instant::now();

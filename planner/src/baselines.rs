@@ -15,7 +15,6 @@
 use super::{BaselineTrigger, Decision, PlanRequest, Prepared};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use team_model::graph::bits;
 
 fn with_edge(prep: &Prepared, edge: Option<(usize, usize)>) -> Option<Decision> {
     let (u, v) = edge?;
@@ -41,7 +40,9 @@ pub(crate) fn greedy(req: &PlanRequest, prep: &Prepared, trigger: BaselineTrigge
     let Some(faulty) = triggering_robot(req, prep, trigger) else {
         return Decision::keep(prep, req.previous);
     };
-    let partner = bits(prep.alive)
+    let partner = prep
+        .alive
+        .iter()
         .filter(|&j| j != faulty && !prep.base.has_edge(faulty, j))
         .map(|j| (req.model.one_hop_gramian(&prep.base, req.resources, j).trace(), j))
         .fold(None::<(f64, usize)>, |best, (t, j)| match best {

@@ -16,9 +16,9 @@
 //!   holds all alive sensors, observable since the alive team is collectively observable) and
 //!   joins every pair of components.
 
-use super::search::{components, Evaluator, Searcher};
+use super::search::{Evaluator, Searcher};
 use super::{edge_cost_fn, Decision, PlanRequest, Prepared, DEFAULT_NODE_LIMIT};
-use team_model::Graph;
+use team_model::{Graph, RobotSet};
 
 pub(crate) fn decide(req: &PlanRequest, prep: &Prepared) -> Decision {
     if !prep.collectively_observable {
@@ -27,18 +27,15 @@ pub(crate) fn decide(req: &PlanRequest, prep: &Prepared) -> Decision {
     if prep.lost.is_empty() && prep.connected {
         return Decision::keep(prep, req.previous);
     }
-    let n = prep.base.n();
-    let adj: Vec<u128> = (0..n).map(|i| prep.base.neighbour_bits(i)).collect();
-    let comps = components(&adj, prep.alive);
-    let component_of = |i: usize| comps.iter().position(|c| c & (1u128 << i) != 0);
-    let lost: u128 = prep.lost.iter().fold(0, |m, &i| m | (1u128 << i));
+    let (component, _) = prep.base.components(&prep.alive);
+    let lost: RobotSet = prep.lost.iter().copied().collect();
     let candidates: Vec<(usize, usize)> = prep
         .non_edges()
         .into_iter()
-        .filter(|&(u, v)| lost & ((1u128 << u) | (1u128 << v)) != 0 || component_of(u) != component_of(v))
+        .filter(|&(u, v)| lost.contains(u) || lost.contains(v) || component[u] != component[v])
         .collect();
     let cost = edge_cost_fn(req);
-    let mut ev = Evaluator::new(req.model, req.resources, &prep.base, prep.alive, &candidates, &cost);
+    let mut ev = Evaluator::new(req.model, req.resources, &prep.base, &prep.alive, &candidates, &cost);
     let limit = req.node_limit.unwrap_or(DEFAULT_NODE_LIMIT);
     let mut nodes = 0;
     let mut proved = true;

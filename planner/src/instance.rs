@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 use serde_json::{json, Map, Value};
 use team_model::sensors::MAX_SENSOR_TYPES;
 use team_model::team::TeamError;
-use team_model::{Graph, SensorSet, TeamModel, MAX_ROBOTS};
+use team_model::{Graph, RobotSet, SensorSet, TeamModel, MAX_PLANNER_ROBOTS};
 use thiserror::Error;
 
 const KNOWN_FIELDS: [&str; 9] = ["a", "sensors", "horizon", "resources", "adjacency", "positions", "faulty_robot", "dead_robots", "distance_weight"];
@@ -71,8 +71,8 @@ impl Instance {
         }
         let resources_rows = binary_matrix(required(obj, "resources")?, "resources", r, "one per sensor")?;
         let robots = resources_rows.len();
-        if robots > MAX_ROBOTS {
-            return fail("resources", format!("at most {MAX_ROBOTS} robots, got {robots}"));
+        if robots > MAX_PLANNER_ROBOTS {
+            return fail("resources", format!("at most {MAX_PLANNER_ROBOTS} robots, got {robots}"));
         }
         let resources: Vec<SensorSet> = resources_rows.iter().map(|row| row.iter().enumerate().fold(0, |s, (k, &b)| if b { s | (1 << k) } else { s })).collect();
         let adj_rows = binary_matrix(required(obj, "adjacency")?, "adjacency", robots, "one per robot")?;
@@ -140,12 +140,14 @@ impl Instance {
         Ok(Self { model, resources, adjacency, positions, faulty_robot, dead_robots, distance_weight })
     }
 
-    /// The alive mask, `None` when no robot is dead.
-    pub fn alive_mask(&self) -> Option<u128> {
+    /// The alive robots, `None` when no robot is dead.
+    pub fn alive(&self) -> Option<RobotSet> {
         if self.dead_robots.is_empty() {
             None
         } else {
-            Some(self.dead_robots.iter().fold(u128::MAX, |m, &d| m & !(1u128 << d)))
+            let mut alive = RobotSet::all(self.resources.len());
+            self.dead_robots.iter().for_each(|&d| alive.remove(d));
+            Some(alive)
         }
     }
 
@@ -155,7 +157,7 @@ impl Instance {
             model: &self.model,
             resources: &self.resources,
             previous: &self.adjacency,
-            alive: self.alive_mask(),
+            alive: self.alive(),
             faulty_robot: self.faulty_robot,
             positions: self.positions.as_deref(),
             distance_weight: self.distance_weight,

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use team_model::graph::distance;
 use team_model::sensors::{per_drone_sensor, set_members, PAPER_REDUCED_ROWS};
-use team_model::{Graph, ExogenousModel, SensorSet, TeamModel, MAX_ROBOTS};
+use team_model::{Graph, ExogenousModel, SensorSet, TeamModel, MAX_PLANNER_ROBOTS};
 use thiserror::Error;
 
 
@@ -20,7 +20,7 @@ const TARGET_MEAN_DEGREE: f64 = 5.0;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum InstanceError {
-    #[error("an instance needs 2..={MAX_ROBOTS} robots, got {0}")]
+    #[error("an instance needs 2..={MAX_PLANNER_ROBOTS} robots, got {0}")]
     RobotCount(usize),
     #[error("between 1 and {robots} robots can lose OHO, asked for {losing}")]
     LosingCount { robots: usize, losing: usize },
@@ -71,7 +71,7 @@ pub fn paper_model() -> TeamModel {
 /// needed by some robot; finally a failure (robot, sensor) is drawn among those that break OHO for
 /// exactly `losing_oho` robots.
 pub fn generated_instance(robots: usize, losing_oho: usize, seed: u64) -> Result<Instance, InstanceError> {
-    if !(2..=MAX_ROBOTS).contains(&robots) {
+    if !(2..=MAX_PLANNER_ROBOTS).contains(&robots) {
         return Err(InstanceError::RobotCount(robots));
     }
     if losing_oho == 0 || losing_oho > robots {

@@ -35,8 +35,8 @@ pub use misdp::{solve_misdp, MisdpOutcome};
 use std::fmt;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
-use team_model::graph::{bits, distance};
-use team_model::{Graph, SensorSet, TeamModel};
+use team_model::graph::distance;
+use team_model::{Graph, RobotSet, SensorSet, TeamModel, MAX_PLANNER_ROBOTS};
 use thiserror::Error;
 
 /// Search nodes one decision may explore before it stops with the best graph found so far
@@ -44,15 +44,15 @@ use thiserror::Error;
 pub const DEFAULT_NODE_LIMIT: u64 = 5_000_000;
 
 /// One planning problem.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct PlanRequest<'a> {
     pub model: &'a TeamModel,
     /// Γ[k]: one sensor set per robot.
     pub resources: &'a [SensorSet],
     /// Ā[k−1]: the graph before this decision.
     pub previous: &'a Graph,
-    /// Alive robots (bit i = robot i); `None` = all alive.
-    pub alive: Option<u128>,
+    /// Alive robots; `None` = all alive.
+    pub alive: Option<RobotSet>,
     /// The robot whose sensor failed (greedy connects it); `None` = the first robot that lost OHO.
     pub faulty_robot: Option<usize>,
     /// Robot positions, needed only when `distance_weight` > 0.
@@ -245,7 +245,7 @@ pub enum PlanError {
     UnknownSensor { robot: usize, sensors: usize },
     #[error("the paper policy's epsilon must be finite and positive, got {0}")]
     BadEpsilon(f64),
-    #[error("the previous graph has {0} robots; planning needs 1..=128")]
+    #[error("the previous graph has {0} robots; planning needs 1..={MAX_PLANNER_ROBOTS}")]
     TeamSize(usize),
 }
 
@@ -253,7 +253,7 @@ pub enum PlanError {
 /// edges, and which alive robots lost OHO.
 #[derive(Debug, Clone)]
 pub(crate) struct Prepared {
-    pub alive: u128,
+    pub alive: RobotSet,
     pub base: Graph,
     pub lost: Vec<usize>,
     pub collectively_observable: bool,
@@ -263,27 +263,27 @@ pub(crate) struct Prepared {
 impl Prepared {
     pub(crate) fn new(req: &PlanRequest) -> Self {
         let n = req.previous.n();
-        let alive = req.alive.unwrap_or(u128::MAX) & search::all_robots(n);
+        let everyone = RobotSet::all(n);
+        let alive = req.alive.as_ref().map_or_else(|| everyone.clone(), |a| a.intersection(&everyone));
         let mut base = req.previous.clone();
         for (u, v) in req.previous.edges() {
-            if alive & (1u128 << u) == 0 || alive & (1u128 << v) == 0 {
+            if !alive.contains(u) || !alive.contains(v) {
                 base.remove_edge(u, v);
             }
         }
-        let lost = bits(alive).filter(|&i| !req.model.robot_oho(&base, req.resources, i)).collect();
-        let collectively_observable = req.model.is_set_observable(bits(alive).fold(0, |s, i| s | req.resources[i]));
-        let adj: Vec<u128> = (0..n).map(|i| base.neighbour_bits(i)).collect();
-        let connected = search::components(&adj, alive).len() <= 1;
+        let lost = alive.iter().filter(|&i| !req.model.robot_oho(&base, req.resources, i)).collect();
+        let collectively_observable = req.model.is_set_observable(alive.iter().fold(0, |s, i| s | req.resources[i]));
+        let connected = base.components(&alive).1 <= 1;
         Self { alive, base, lost, collectively_observable, connected }
     }
 
     pub(crate) fn is_alive(&self, i: usize) -> bool {
-        self.alive & (1u128 << i) != 0
+        self.alive.contains(i)
     }
 
     /// Alive pairs that are not edges of the base graph (i < j).
     pub(crate) fn non_edges(&self) -> Vec<(usize, usize)> {
-        let alive: Vec<usize> = bits(self.alive).collect();
+        let alive: Vec<usize> = self.alive.iter().collect();
         let mut out = Vec::new();
         for (a, &i) in alive.iter().enumerate() {
             for &j in &alive[a + 1..] {
@@ -330,16 +330,16 @@ impl Decision {
     }
 }
 
-/// Whether every alive robot is OHO in `graph` and the alive robots are connected.
-pub fn is_healthy(model: &TeamModel, graph: &Graph, gamma: &[SensorSet], alive: u128) -> bool {
-    let alive = alive & search::all_robots(graph.n());
-    let adj: Vec<u128> = (0..graph.n()).map(|i| graph.neighbour_bits(i) & alive).collect();
-    bits(alive).all(|i| model.robot_oho(graph, gamma, i)) && search::components(&adj, alive).len() <= 1
+/// Whether every alive robot is OHO in `graph` and the alive robots are connected. `alive` is a
+/// `RobotSet` or the runtime's `u128` mask.
+pub fn is_healthy(model: &TeamModel, graph: &Graph, gamma: &[SensorSet], alive: impl Into<RobotSet>) -> bool {
+    let alive = alive.into().intersection(&RobotSet::all(graph.n()));
+    alive.iter().all(|i| model.robot_oho(graph, gamma, i)) && graph.components(&alive).1 <= 1
 }
 
 fn validate(req: &PlanRequest, policy: &Policy) -> Result<(), PlanError> {
     let n = req.previous.n();
-    if n == 0 || n > team_model::MAX_ROBOTS {
+    if n == 0 || n > MAX_PLANNER_ROBOTS {
         return Err(PlanError::TeamSize(n));
     }
     if req.resources.len() != n {
@@ -393,7 +393,7 @@ pub fn plan(req: &PlanRequest, policy: &Policy) -> Result<PlanOutcome, PlanError
     let oho = (0..graph.n()).map(|i| prep.is_alive(i) && req.model.robot_oho(&graph, req.resources, i)).collect();
     Ok(PlanOutcome {
         status: decision.status,
-        objective: req.model.objective_over(&graph, req.resources, prep.alive),
+        objective: req.model.objective_over(&graph, req.resources, &prep.alive),
         oho,
         added,
         removed,

@@ -50,7 +50,7 @@ pub(crate) struct MisdpRun {
 pub(crate) fn search_misdp(req: &PlanRequest, prep: &Prepared, budget: usize) -> MisdpRun {
     let candidates = prep.non_edges();
     let cost = edge_cost_fn(req);
-    let mut ev = Evaluator::new(req.model, req.resources, &prep.base, prep.alive, &candidates, &cost);
+    let mut ev = Evaluator::new(req.model, req.resources, &prep.base, &prep.alive, &candidates, &cost);
     let result = Searcher::new(&mut ev, budget, req.node_limit.unwrap_or(DEFAULT_NODE_LIMIT)).run();
     let graph = result.best.map(|(edges, _)| {
         let mut g = prep.base.clone();

@@ -23,10 +23,8 @@
 //! N(N−1)/2 times.
 
 use super::misdp::search_misdp;
-use super::search::components;
 use super::{edge_cost_fn, is_healthy, Decision, PlanRequest, PlanStatus, Prepared};
 use std::collections::HashMap;
-use team_model::graph::bits;
 use team_model::linalg::trace_of_inverse;
 use team_model::{Graph, SensorSet, TeamModel};
 
@@ -42,10 +40,9 @@ pub fn default_epsilon(model: &TeamModel) -> f64 {
 }
 
 fn with_base(prep: &Prepared, req: &PlanRequest, base: Graph) -> Prepared {
-    let lost = bits(prep.alive).filter(|&i| !req.model.robot_oho(&base, req.resources, i)).collect();
-    let adj: Vec<u128> = (0..base.n()).map(|i| base.neighbour_bits(i)).collect();
-    let connected = components(&adj, prep.alive).len() <= 1;
-    Prepared { alive: prep.alive, base, lost, collectively_observable: prep.collectively_observable, connected }
+    let lost = prep.alive.iter().filter(|&i| !req.model.robot_oho(&base, req.resources, i)).collect();
+    let connected = base.components(&prep.alive).1 <= 1;
+    Prepared { alive: prep.alive.clone(), base, lost, collectively_observable: prep.collectively_observable, connected }
 }
 
 pub(crate) fn decide(req: &PlanRequest, prep: &Prepared, epsilon: f64) -> Decision {
@@ -74,7 +71,7 @@ pub(crate) fn decide(req: &PlanRequest, prep: &Prepared, epsilon: f64) -> Decisi
         current.add_edge(u, v);
         regularised = true;
         nodes += 1;
-        if is_healthy(req.model, &current, req.resources, prep.alive) {
+        if is_healthy(req.model, &current, req.resources, prep.alive.clone()) {
             return Decision { status: PlanStatus::Reconfigured, graph: current, proved_optimal: proved, nodes, gap: 0.0, regularised };
         }
     }
@@ -85,9 +82,11 @@ fn regularised_step(req: &PlanRequest, step: &Prepared, epsilon: f64) -> Option<
     let model = req.model;
     let gamma = req.resources;
     let n_state = model.state_dim();
-    let alive_count = step.alive.count_ones() as f64;
+    let alive_count = step.alive.len() as f64;
     let cost = edge_cost_fn(req);
-    let base_gramians: HashMap<usize, nalgebra::DMatrix<f64>> = bits(step.alive)
+    let base_gramians: HashMap<usize, nalgebra::DMatrix<f64>> = step
+        .alive
+        .iter()
         .map(|i| (i, model.one_hop_gramian(&step.base, gamma, i) + nalgebra::DMatrix::identity(n_state, n_state) * epsilon))
         .collect();
     let mut robot_gramians: HashMap<SensorSet, nalgebra::DMatrix<f64>> = HashMap::new();
@@ -105,12 +104,10 @@ fn regularised_step(req: &PlanRequest, step: &Prepared, epsilon: f64) -> Option<
         values.insert(key, v);
         v
     };
-    let adj: Vec<u128> = (0..step.base.n()).map(|i| step.base.neighbour_bits(i)).collect();
-    let comps = components(&adj, step.alive);
-    let component_of = |i: usize| comps.iter().position(|c| c & (1u128 << i) != 0);
+    let (component, _) = step.base.components(&step.alive);
     let mut best: Option<(f64, (usize, usize))> = None;
     for (u, v) in step.non_edges() {
-        if !step.connected && component_of(u) == component_of(v) {
+        if !step.connected && component[u] == component[v] {
             continue;
         }
         let change = value(u, Some(gamma[v])) - value(u, None) + value(v, Some(gamma[u])) - value(v, None) + alive_count * cost(u, v);

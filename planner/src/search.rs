@@ -26,38 +26,43 @@
 
 use nalgebra::DMatrix;
 use std::collections::HashMap;
-use team_model::graph::bits;
 use team_model::linalg::trace_of_inverse;
-use team_model::{Graph, SensorSet, TeamModel};
+use team_model::{Graph, RobotSet, SensorSet, TeamModel};
 
 /// A node is pruned when its bound is within this relative distance of the incumbent: the
 /// optimum is proven to this relative tolerance (far below the 1e-9 the tests demand) and ties
 /// between equally good sets are not explored.
 pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
 
-pub(crate) use team_model::graph::all_robots;
+/// Components of the base graph merged by added edges: a union-find over the base components,
+/// so a node's connectivity costs O(added edges), not a graph search.
+struct Merged {
+    parent: Vec<usize>,
+}
 
-/// Connected components (bitsets) of the graph given by neighbour bitsets, restricted to `alive`.
-pub(crate) fn components(adj: &[u128], alive: u128) -> Vec<u128> {
-    let mut left = alive;
-    let mut comps = Vec::new();
-    while left != 0 {
-        let start = 1u128 << left.trailing_zeros();
-        let mut seen = start;
-        let mut frontier = start;
-        while frontier != 0 {
-            let mut next = 0u128;
-            for i in bits(frontier) {
-                next |= adj[i];
-            }
-            next &= alive;
-            frontier = next & !seen;
-            seen |= next;
-        }
-        comps.push(seen);
-        left &= !seen;
+impl Merged {
+    fn new(count: usize) -> Self {
+        Self { parent: (0..count).collect() }
     }
-    comps
+
+    fn find(&mut self, c: usize) -> usize {
+        let mut c = c;
+        while self.parent[c] != c {
+            self.parent[c] = self.parent[self.parent[c]];
+            c = self.parent[c];
+        }
+        c
+    }
+
+    /// Joins the classes of a and b (the smaller root becomes the root); true if they differed.
+    fn union(&mut self, a: usize, b: usize) -> bool {
+        let (a, b) = (self.find(a), self.find(b));
+        if a == b {
+            return false;
+        }
+        self.parent[a.max(b)] = a.min(b);
+        true
+    }
 }
 
 /// Robot-level data of one base graph and one candidate list, with caches shared by every
@@ -65,9 +70,13 @@ pub(crate) fn components(adj: &[u128], alive: u128) -> Vec<u128> {
 pub(crate) struct Evaluator<'a> {
     model: &'a TeamModel,
     gamma: &'a [SensorSet],
-    alive: u128,
+    /// Alive robots, ascending.
+    alive: Vec<usize>,
     alive_count: usize,
-    base_adj: Vec<u128>,
+    /// Base-graph component of each alive robot, components numbered by their smallest robot.
+    base_component: Vec<usize>,
+    /// Robots of each base component, ascending.
+    base_members: Vec<Vec<usize>>,
     base_disconnected: bool,
     base_mask: Vec<SensorSet>,
     base_gramian: Vec<DMatrix<f64>>,
@@ -87,6 +96,10 @@ pub(crate) struct Evaluator<'a> {
     robot_gramians: HashMap<SensorSet, DMatrix<f64>>,
     values: HashMap<(usize, Vec<SensorSet>), f64>,
     min_extra: HashMap<(usize, SensorSet), (Option<usize>, usize)>,
+    /// `lb[i][c]` as far as computed (it does not depend on the budget, so it is kept across
+    /// searches), and the sorted ⟨O_i⁻², S_j⟩ of robot i's partners that the bound for c ≥ 2 uses.
+    lb: Vec<Vec<f64>>,
+    linear: Vec<Option<Vec<f64>>>,
     /// Number of trace-of-inverse evaluations (Cholesky factorisations) performed.
     pub factorisations: u64,
 }
@@ -98,22 +111,26 @@ impl<'a> Evaluator<'a> {
         model: &'a TeamModel,
         gamma: &'a [SensorSet],
         base: &Graph,
-        alive: u128,
+        alive: &RobotSet,
         candidates: &[(usize, usize)],
         edge_cost: &dyn Fn(usize, usize) -> f64,
     ) -> Self {
         let n = base.n();
-        let alive = alive & all_robots(n);
-        let base_adj: Vec<u128> = (0..n).map(|i| base.neighbour_bits(i) & alive).collect();
-        let base_disconnected = components(&base_adj, alive).len() > 1;
+        let alive_list: Vec<usize> = alive.iter().take_while(|&i| i < n).collect();
+        let (component, count) = base.components(alive);
+        let mut base_members = vec![Vec::new(); count];
+        for &i in &alive_list {
+            base_members[component[i].expect("alive robots have a component")].push(i);
+        }
         let base_mask: Vec<SensorSet> = (0..n).map(|i| model.neighbourhood_sensors(base, gamma, i)).collect();
         let mut ev = Self {
             model,
             gamma,
-            alive,
-            alive_count: alive.count_ones() as usize,
-            base_adj,
-            base_disconnected,
+            alive_count: alive_list.len(),
+            alive: alive_list,
+            base_component: component.iter().map(|c| c.unwrap_or(usize::MAX)).collect(),
+            base_members,
+            base_disconnected: count > 1,
             base_mask,
             base_gramian: Vec::with_capacity(n),
             base_value: vec![f64::INFINITY; n],
@@ -125,17 +142,24 @@ impl<'a> Evaluator<'a> {
             robot_gramians: HashMap::new(),
             values: HashMap::new(),
             min_extra: HashMap::new(),
+            lb: vec![Vec::new(); n],
+            linear: vec![None; n],
             factorisations: 0,
         };
         for i in 0..n {
-            let g = if alive & (1u128 << i) != 0 {
-                bits(base.neighbour_bits(i) | (1u128 << i)).fold(DMatrix::zeros(model.state_dim(), model.state_dim()), |acc, j| acc + ev.robot_gramian(gamma[j]))
+            let g = if alive.contains(i) {
+                let mut acc = DMatrix::zeros(model.state_dim(), model.state_dim());
+                for j in base.closed_neighbourhood(i) {
+                    ev.add_robot_gramian(&mut acc, gamma[j]);
+                }
+                acc
             } else {
                 DMatrix::zeros(0, 0)
             };
             ev.base_gramian.push(g);
         }
-        for i in bits(alive) {
+        for idx in 0..ev.alive.len() {
+            let i = ev.alive[idx];
             if model.is_set_observable(ev.base_mask[i]) {
                 ev.factorisations += 1;
                 ev.base_value[i] = trace_of_inverse(&ev.base_gramian[i]).unwrap_or(f64::INFINITY);
@@ -235,58 +259,81 @@ impl<'a> Evaluator<'a> {
         found
     }
 
-    /// Per-robot lower bounds `lb[i][c]`, c = 0..=cmax (see the module doc).
+    /// Per-robot lower bounds `lb[i][c]`, c = 0..=cmax at least (see the module doc), extended
+    /// from the cached tables.
     fn lower_bound_tables(&mut self, cmax: usize) -> Vec<Vec<f64>> {
-        let n = self.base_mask.len();
+        for idx in 0..self.alive.len() {
+            let i = self.alive[idx];
+            if self.lb[i].len() > cmax {
+                continue;
+            }
+            if self.partner_masks[i].is_empty() {
+                self.lb[i] = vec![self.base_value[i]; cmax + 1];
+                continue;
+            }
+            let mut lb = std::mem::take(&mut self.lb[i]);
+            if lb.is_empty() {
+                lb.push(self.base_value[i]);
+            }
+            for c in lb.len()..=cmax {
+                let value = self.lower_bound(i, c, lb[c - 1]);
+                lb.push(value);
+            }
+            self.lb[i] = lb;
+        }
+        self.lb.clone()
+    }
+
+    /// `lb[i][c]` for c ≥ 1, given `lb[i][c − 1]`.
+    fn lower_bound(&mut self, i: usize, c: usize, previous: f64) -> f64 {
         let model = self.model;
-        let mut tables = vec![Vec::new(); n];
-        for i in bits(self.alive) {
-            let partners = self.partner_masks[i].len();
-            let mut lb = vec![self.base_value[i]; cmax + 1];
+        let partners = self.partner_masks[i].len();
+        if c > partners {
+            return previous;
+        }
+        if self.min_extra_partners(i, self.base_mask[i], c).is_none() {
+            return f64::INFINITY;
+        }
+        if c == 1 {
             let mut distinct = self.partner_masks[i].clone();
             distinct.sort_unstable();
             distinct.dedup();
-            // Convexity: trace((O+Δ)⁻¹) ≥ trace(O⁻¹) − ⟨O⁻², Δ⟩; the ⟨O⁻², S_j⟩ of each partner.
-            let mut linear: Vec<f64> = Vec::new();
-            if self.base_value[i].is_finite()
-                && cmax >= 2
-                && let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse())
-            {
-                {
-                    let inv_sq = &inv * &inv;
-                    let per_mask: HashMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
-                    linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
-                    linear.sort_by(|a, b| b.total_cmp(a));
-                }
-            }
-            for c in 1..=cmax {
-                if c > partners {
-                    lb[c] = lb[c - 1];
-                    continue;
-                }
-                if self.min_extra_partners(i, self.base_mask[i], c).is_none() {
-                    lb[c] = f64::INFINITY;
-                    continue;
-                }
-                lb[c] = if c == 1 {
-                    distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min)
-                } else {
-                    let mut m = self.base_gramian[i].clone();
-                    for k in 0..model.sensor_count() {
-                        let holders = self.partner_masks[i].iter().filter(|&&p| p & (1 << k) != 0).count();
-                        if holders > 0 {
-                            m += model.sensor_gramian(k) * (holders.min(c) as f64);
-                        }
-                    }
-                    self.factorisations += 1;
-                    let majorant = trace_of_inverse(&m).unwrap_or(f64::INFINITY);
-                    let convex = if linear.is_empty() { 0.0 } else { self.base_value[i] - linear.iter().take(c).sum::<f64>() };
-                    majorant.max(convex)
-                };
-            }
-            tables[i] = lb;
+            return distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min);
         }
-        tables
+        let mut m = self.base_gramian[i].clone();
+        for k in 0..model.sensor_count() {
+            let holders = self.partner_masks[i].iter().filter(|&&p| p & (1 << k) != 0).count();
+            if holders > 0 {
+                m += model.sensor_gramian(k) * (holders.min(c) as f64);
+            }
+        }
+        self.factorisations += 1;
+        let majorant = trace_of_inverse(&m).unwrap_or(f64::INFINITY);
+        let linear = self.convexity_terms(i);
+        let convex = if linear.is_empty() { 0.0 } else { self.base_value[i] - linear.iter().take(c).sum::<f64>() };
+        majorant.max(convex)
+    }
+
+    /// Convexity: trace((O+Δ)⁻¹) ≥ trace(O⁻¹) − ⟨O⁻², Δ⟩; the ⟨O⁻², S_j⟩ of each partner of
+    /// robot i, largest first (empty when O_i is singular).
+    fn convexity_terms(&mut self, i: usize) -> Vec<f64> {
+        if let Some(linear) = &self.linear[i] {
+            return linear.clone();
+        }
+        let mut linear: Vec<f64> = Vec::new();
+        if self.base_value[i].is_finite()
+            && let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse())
+        {
+            let mut distinct = self.partner_masks[i].clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            let inv_sq = &inv * &inv;
+            let per_mask: HashMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
+            linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
+            linear.sort_by(|a, b| b.total_cmp(a));
+        }
+        self.linear[i] = Some(linear.clone());
+        linear
     }
 }
 
@@ -307,7 +354,8 @@ struct State {
     extra: Vec<Vec<SensorSet>>,
     mask: Vec<SensorSet>,
     value: Vec<f64>,
-    adj: Vec<u128>,
+    /// Whether each candidate edge is in the set.
+    in_set: Vec<bool>,
     forbidden: Vec<u64>,
     dist: f64,
     last_improvement: Option<usize>,
@@ -327,6 +375,8 @@ pub(crate) struct Searcher<'e, 'a> {
     incumbent: f64,
     best: Option<Vec<usize>>,
     items: Vec<f64>,
+    /// Scratch list of the untouched robots a bound uses.
+    chosen: Vec<usize>,
 }
 
 impl<'e, 'a> Searcher<'e, 'a> {
@@ -335,7 +385,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let n = ev.base_mask.len();
         let mut top = vec![Vec::new(); budget + 1];
         for (s, list) in top.iter_mut().enumerate().skip(1) {
-            let mut robots: Vec<(f64, usize)> = bits(ev.alive)
+            let mut robots: Vec<(f64, usize)> = ev
+                .alive
+                .iter()
+                .copied()
                 .filter(|&i| ev.base_value[i].is_finite())
                 .map(|i| (ev.base_value[i] - lb[i][s], i))
                 .filter(|&(g, _)| g > 0.0)
@@ -348,12 +401,12 @@ impl<'e, 'a> Searcher<'e, 'a> {
             extra: vec![Vec::new(); n],
             mask: ev.base_mask.clone(),
             value: ev.base_value.clone(),
-            adj: ev.base_adj.clone(),
+            in_set: vec![false; ev.cand.len()],
             forbidden: vec![0; ev.cand.len().div_ceil(64)],
             dist: 0.0,
             last_improvement: None,
         };
-        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new() }
+        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new() }
     }
 
     pub(crate) fn run(mut self) -> SearchResult {
@@ -392,8 +445,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     }
 
     fn is_added(&self, e: usize) -> bool {
-        let (u, v) = self.ev.cand[e];
-        self.st.adj[u] & (1u128 << v) != 0
+        self.st.in_set[e]
     }
 
     fn allowed(&self, e: usize) -> bool {
@@ -425,8 +477,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn apply(&mut self, e: usize) {
         let (u, v) = self.ev.cand[e];
         let gamma = self.ev.gamma;
-        self.st.adj[u] |= 1u128 << v;
-        self.st.adj[v] |= 1u128 << u;
+        self.st.in_set[e] = true;
         self.attach(u, gamma[v]);
         self.attach(v, gamma[u]);
         self.st.dist += self.ev.cost[e];
@@ -436,8 +487,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn undo(&mut self, e: usize) {
         let (u, v) = self.ev.cand[e];
         let gamma = self.ev.gamma;
-        self.st.adj[u] &= !(1u128 << v);
-        self.st.adj[v] &= !(1u128 << u);
+        self.st.in_set[e] = false;
         self.detach(u, gamma[v]);
         self.detach(v, gamma[u]);
         self.st.dist -= self.ev.cost[e];
@@ -446,7 +496,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
 
     /// J' of the current set (∞ when some alive robot is not OHO; connectivity not included).
     fn objective(&self) -> f64 {
-        let sum: f64 = bits(self.ev.alive).map(|i| self.st.value[i]).sum();
+        let sum: f64 = self.ev.alive.iter().map(|&i| self.st.value[i]).sum();
         sum / self.ev.alive_count as f64 + self.st.dist
     }
 
@@ -457,7 +507,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     /// Lower bound on J' of every completion of the current set with at most `remaining` more
     /// edges (∞ when none can be feasible).
     fn bound(&mut self, remaining: usize) -> f64 {
-        if self.ev.base_disconnected && components(&self.st.adj, self.ev.alive).len() > remaining + 1 {
+        if self.ev.base_disconnected && self.merged_components().1 > remaining + 1 {
             return f64::INFINITY;
         }
         let width = remaining + 1;
@@ -465,11 +515,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let mut items = std::mem::take(&mut self.items);
         items.clear();
         let mut finite = 0.0;
-        let mut touched_or_lost = 0u128;
-        for i in bits(self.ev.alive) {
+        for idx in 0..self.ev.alive.len() {
+            let i = self.ev.alive[idx];
             let t = self.st.extra[i].len();
             if self.st.value[i].is_infinite() {
-                touched_or_lost |= 1u128 << i;
                 let Some(c) = self.ev.min_extra_partners(i, self.st.mask[i], remaining) else {
                     self.items = items;
                     return f64::INFINITY;
@@ -480,7 +529,6 @@ impl<'e, 'a> Searcher<'e, 'a> {
             } else {
                 finite += self.st.value[i];
                 if t > 0 {
-                    touched_or_lost |= 1u128 << i;
                     for b in 0..width {
                         items.push(if b == 0 { 0.0 } else { (self.lb_at(i, t + b) - self.st.value[i]).min(0.0) });
                     }
@@ -488,27 +536,44 @@ impl<'e, 'a> Searcher<'e, 'a> {
             }
         }
         // Untouched OHO robots: for each share s only the `slots` best can matter (exchange argument).
-        let mut chosen = 0u128;
+        let mut chosen = std::mem::take(&mut self.chosen);
+        chosen.clear();
         for s in 1..width.min(self.top.len()) {
             let mut taken = 0;
             for &i in &self.top[s] {
                 if taken == slots {
                     break;
                 }
-                if touched_or_lost & (1u128 << i) == 0 {
+                if self.st.extra[i].is_empty() && self.st.value[i].is_finite() {
                     taken += 1;
-                    chosen |= 1u128 << i;
+                    chosen.push(i);
                 }
             }
         }
-        for i in bits(chosen) {
+        chosen.sort_unstable();
+        chosen.dedup();
+        for &i in &chosen {
             for b in 0..width {
                 items.push(if b == 0 { 0.0 } else { (self.lb[i][b.min(self.budget + 1)] - self.ev.base_value[i]).min(0.0) });
             }
         }
         let dp = min_sum_allocation(&items, width, slots);
         self.items = items;
+        self.chosen = chosen;
         (finite + dp) / self.ev.alive_count as f64 + self.st.dist
+    }
+
+    /// The base components merged by the added edges, and how many classes there are.
+    fn merged_components(&self) -> (Merged, usize) {
+        let mut merged = Merged::new(self.ev.base_members.len());
+        let mut count = self.ev.base_members.len();
+        for &e in &self.st.added {
+            let (u, v) = self.ev.cand[e];
+            if merged.union(self.ev.base_component[u], self.ev.base_component[v]) {
+                count -= 1;
+            }
+        }
+        (merged, count)
     }
 
     fn explore(&mut self, node_bound: f64, remaining: usize) {
@@ -535,17 +600,27 @@ impl<'e, 'a> Searcher<'e, 'a> {
             self.branch(edges, remaining);
             return;
         }
-        let comps = if self.ev.base_disconnected { components(&self.st.adj, self.ev.alive) } else { Vec::new() };
-        if comps.len() > 1 {
+        let (mut merged, count) = if self.ev.base_disconnected { self.merged_components() } else { (Merged::new(0), 1) };
+        if count > 1 {
             if remaining == 0 {
                 return;
             }
-            let Some(&smallest) = comps.iter().min_by_key(|c| c.count_ones()) else { return };
-            let mut edges: Vec<usize> = bits(smallest)
-                .flat_map(|i| self.ev.incident[i].iter().copied())
+            // The smallest component (ties: the one holding the smallest robot).
+            let base = &self.ev.base_members;
+            let mut size = vec![0; base.len()];
+            for c in 0..base.len() {
+                let root = merged.find(c);
+                size[root] += base[c].len();
+            }
+            let Some(smallest) = (0..base.len()).filter(|&c| merged.find(c) == c).min_by_key(|&c| size[c]) else { return };
+            let in_smallest: Vec<bool> = (0..base.len()).map(|c| merged.find(c) == smallest).collect();
+            let component = &self.ev.base_component;
+            let mut edges: Vec<usize> = (0..base.len())
+                .filter(|&c| in_smallest[c])
+                .flat_map(|c| base[c].iter().flat_map(|&i| self.ev.incident[i].iter().copied()))
                 .filter(|&e| {
                     let (u, v) = self.ev.cand[e];
-                    ((smallest >> u) & 1) != ((smallest >> v) & 1)
+                    in_smallest[component[u]] != in_smallest[component[v]]
                 })
                 .filter(|&e| self.allowed(e))
                 .collect();
@@ -567,7 +642,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
     /// The non-OHO alive robot with the fewest useful allowed edges.
     fn most_constrained_lost_robot(&self) -> Option<usize> {
         let gamma = self.ev.gamma;
-        bits(self.ev.alive)
+        self.ev
+            .alive
+            .iter()
+            .copied()
             .filter(|&i| self.st.value[i].is_infinite())
             .map(|i| {
                 let mask = self.st.mask[i];
@@ -618,10 +696,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let current = self.objective();
         let start = self.st.last_improvement.map_or(0, |l| l + 1);
         let saved_last = self.st.last_improvement;
-        let touched: u128 = bits(self.ev.alive).filter(|&i| !self.st.extra[i].is_empty()).fold(0, |m, i| m | (1u128 << i));
-        let is_touched = |e: (usize, usize)| touched & ((1u128 << e.0) | (1u128 << e.1)) != 0;
+        let touched: Vec<usize> = self.ev.alive.iter().copied().filter(|&i| !self.st.extra[i].is_empty()).collect();
         for e in start..self.ev.cand.len() {
-            if !self.allowed(e) || is_touched(self.ev.cand[e]) {
+            let (u, v) = self.ev.cand[e];
+            if !self.allowed(e) || !self.st.extra[u].is_empty() || !self.st.extra[v].is_empty() {
                 continue;
             }
             // Untouched edges come in ascending exact change of J': the first too-weak one ends them.
@@ -630,7 +708,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
             }
             self.try_improvement(e, remaining);
         }
-        let mut touched_edges: Vec<usize> = bits(touched).flat_map(|i| self.ev.incident[i].iter().copied()).filter(|&e| e >= start).collect();
+        let mut touched_edges: Vec<usize> = touched.iter().flat_map(|&i| self.ev.incident[i].iter().copied()).filter(|&e| e >= start).collect();
         touched_edges.sort_unstable();
         touched_edges.dedup();
         for e in touched_edges {
@@ -659,7 +737,8 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let width = more + 1;
         let mut items = std::mem::take(&mut self.items);
         items.clear();
-        for i in bits(self.ev.alive) {
+        for idx in 0..self.ev.alive.len() {
+            let i = self.ev.alive[idx];
             let t = self.st.extra[i].len();
             let v = self.st.value[i];
             if v - self.lb_at(i, t + 1 + more) <= 0.0 {
@@ -719,10 +798,11 @@ mod tests {
     }
 
     #[test]
-    fn components_respect_the_alive_mask() {
-        // Path 0-1-2 with 1 dead: two components {0}, {2}; robot 3 isolated.
-        let adj = [0b010, 0b101, 0b010, 0];
-        let comps = components(&adj, 0b1101);
-        assert_eq!(comps, vec![0b0001, 0b0100, 0b1000]);
+    fn merging_joins_classes_under_the_smallest_root() {
+        let mut m = Merged::new(4);
+        assert!(m.union(3, 1));
+        assert!(m.union(2, 3));
+        assert!(!m.union(1, 2));
+        assert_eq!((m.find(1), m.find(2), m.find(3), m.find(0)), (1, 1, 1, 0));
     }
 }

@@ -86,7 +86,7 @@ fn node_loss_removes_the_dead_robots_edges_and_restores_the_others() {
     for dead in 0..9 {
         let alive = ((1u128 << 9) - 1) & !(1u128 << dead);
         let mut req = PlanRequest::new(&s.team, &gamma, &s.initial_graph);
-        req.alive = Some(alive);
+        req.alive = Some(alive.into());
         for policy in [Policy::Exact, Policy::Paper { epsilon: None }, Policy::Misdp { budget: 3 }] {
             let o = plan(&req, &policy).unwrap();
             assert_eq!(o.graph.degree(dead), 0, "robot {dead} {policy}");

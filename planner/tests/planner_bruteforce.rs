@@ -217,7 +217,7 @@ fn misdp_matches_exhaustive_enumeration() {
 fn check_exact(inst: &Instance, case: usize) -> bool {
     let mut req = PlanRequest::new(&inst.model, &inst.gamma, &inst.graph);
     if inst.alive != (1u128 << inst.graph.n()) - 1 {
-        req.alive = Some(inst.alive);
+        req.alive = Some(inst.alive.into());
     }
     let got = plan(&req, &Policy::Exact).expect("valid request");
     let base = without_dead_edges(&inst.graph, inst.alive);

@@ -4,6 +4,7 @@
 use planner::instances::{exact_policy_decision, generated_instance, paper_fault_instances, InstanceError};
 use planner::sdp_relaxation::{plan_by_sdp_branch_and_bound, SdpBnbOptions};
 use team_model::sensors::set_members;
+use team_model::MAX_PLANNER_ROBOTS;
 
 #[test]
 fn generated_instances_lose_oho_exactly_as_asked() {
@@ -35,7 +36,7 @@ fn generated_instances_are_deterministic_and_reject_bad_sizes() {
     let b = generated_instance(20, 2, 3).unwrap();
     assert_eq!((a.graph, a.resources, a.faulty_robot), (b.graph, b.resources, b.faulty_robot));
     assert_eq!(generated_instance(1, 1, 0).unwrap_err(), InstanceError::RobotCount(1));
-    assert_eq!(generated_instance(129, 1, 0).unwrap_err(), InstanceError::RobotCount(129));
+    assert_eq!(generated_instance(MAX_PLANNER_ROBOTS + 1, 1, 0).unwrap_err(), InstanceError::RobotCount(MAX_PLANNER_ROBOTS + 1));
     assert_eq!(generated_instance(9, 0, 0).unwrap_err(), InstanceError::LosingCount { robots: 9, losing: 0 });
 }
 

@@ -1,13 +1,19 @@
-//! Undirected communication graphs on at most `MAX_ROBOTS` robots, as neighbour bitsets.
+//! Undirected communication graphs as neighbour bitsets (64 robots a word), and sets of robots.
+//!
+//! A graph has at most `MAX_PLANNER_ROBOTS` robots: the planner plans teams that large. The
+//! runtime's teams have at most `MAX_ROBOTS`, the size of its wire bitsets (`neighbour_bits`,
+//! `all_robots`, `bits` work on those `u128` masks).
 
 use nalgebra::DMatrix;
 use thiserror::Error;
 
-pub use capacities::MAX_ROBOTS;
+pub use capacities::{MAX_PLANNER_ROBOTS, MAX_ROBOTS};
+
+const WORD_BITS: usize = 64;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum GraphError {
-    #[error("a graph has at most {MAX_ROBOTS} robots, got {0}")]
+    #[error("a graph has at most {MAX_PLANNER_ROBOTS} robots, got {0}")]
     TooManyRobots(usize),
     #[error("edge ({0}, {1}) names a robot outside 1..={2}")]
     OutOfRange(usize, usize, usize),
@@ -15,19 +21,127 @@ pub enum GraphError {
     SelfLoop(usize),
 }
 
-/// An undirected simple graph; robots are 0-based here.
+/// Indices of the set bits of a word slice, ascending.
+pub fn ones(words: &[u64]) -> impl Iterator<Item = usize> + '_ {
+    words.iter().enumerate().flat_map(|(w, &word)| {
+        let mut b = word;
+        std::iter::from_fn(move || {
+            if b == 0 {
+                None
+            } else {
+                let i = b.trailing_zeros() as usize;
+                b &= b - 1;
+                Some(w * WORD_BITS + i)
+            }
+        })
+    })
+}
+
+/// A set of robot indices of any size (0-based).
+#[derive(Debug, Clone, Default)]
+pub struct RobotSet {
+    words: Vec<u64>,
+}
+
+impl RobotSet {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Robots 0..count.
+    pub fn all(count: usize) -> Self {
+        let mut words = vec![u64::MAX; count / WORD_BITS];
+        if count % WORD_BITS != 0 {
+            words.push((1u64 << (count % WORD_BITS)) - 1);
+        }
+        Self { words }
+    }
+
+    pub fn contains(&self, i: usize) -> bool {
+        self.words.get(i / WORD_BITS).is_some_and(|w| w >> (i % WORD_BITS) & 1 == 1)
+    }
+
+    pub fn insert(&mut self, i: usize) {
+        let w = i / WORD_BITS;
+        if w >= self.words.len() {
+            self.words.resize(w + 1, 0);
+        }
+        self.words[w] |= 1u64 << (i % WORD_BITS);
+    }
+
+    pub fn remove(&mut self, i: usize) {
+        if let Some(w) = self.words.get_mut(i / WORD_BITS) {
+            *w &= !(1u64 << (i % WORD_BITS));
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.words.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.words.iter().all(|&w| w == 0)
+    }
+
+    /// Members, ascending.
+    pub fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        ones(&self.words)
+    }
+
+    /// Members that are also in `other`.
+    pub fn intersection(&self, other: &RobotSet) -> RobotSet {
+        Self { words: self.words.iter().zip(&other.words).map(|(a, b)| a & b).collect() }
+    }
+
+    /// The members below `MAX_ROBOTS` as the runtime's `u128` mask.
+    pub fn to_mask(&self) -> u128 {
+        self.words.iter().take(2).enumerate().fold(0u128, |m, (w, &word)| m | (word as u128) << (w * WORD_BITS))
+    }
+}
+
+/// The robots of a runtime mask (bit i = robot i).
+impl From<u128> for RobotSet {
+    fn from(mask: u128) -> Self {
+        Self { words: vec![mask as u64, (mask >> WORD_BITS) as u64] }
+    }
+}
+
+impl FromIterator<usize> for RobotSet {
+    fn from_iter<I: IntoIterator<Item = usize>>(iter: I) -> Self {
+        let mut s = Self::new();
+        for i in iter {
+            s.insert(i);
+        }
+        s
+    }
+}
+
+/// Equal members (trailing empty words do not count).
+impl PartialEq for RobotSet {
+    fn eq(&self, other: &Self) -> bool {
+        let len = self.words.len().max(other.words.len());
+        (0..len).all(|w| self.words.get(w).copied().unwrap_or(0) == other.words.get(w).copied().unwrap_or(0))
+    }
+}
+
+impl Eq for RobotSet {}
+
+/// An undirected simple graph; robots are 0-based here. Row i (`words` words) is robot i's
+/// neighbour bitset, all rows in one allocation.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct Graph {
     n: usize,
-    neighbours: Vec<u128>,
+    words: usize,
+    rows: Vec<u64>,
 }
 
 impl Graph {
     pub fn empty(n: usize) -> Result<Self, GraphError> {
-        if n > MAX_ROBOTS {
+        if n > MAX_PLANNER_ROBOTS {
             return Err(GraphError::TooManyRobots(n));
         }
-        Ok(Self { n, neighbours: vec![0; n] })
+        let words = n.div_ceil(WORD_BITS);
+        Ok(Self { n, words, rows: vec![0; n * words] })
     }
 
     /// From 0-based edges. Errors name the edge 1-based, as users write it.
@@ -74,50 +188,83 @@ impl Graph {
     }
 
     pub fn has_edge(&self, i: usize, j: usize) -> bool {
-        i != j && self.neighbours[i] & (1u128 << j) != 0
+        i != j && self.row(i)[j / WORD_BITS] >> (j % WORD_BITS) & 1 == 1
     }
 
     /// Adds edge i–j (no-op for i == j).
     pub fn add_edge(&mut self, i: usize, j: usize) {
         if i != j {
-            self.neighbours[i] |= 1u128 << j;
-            self.neighbours[j] |= 1u128 << i;
+            self.rows[i * self.words + j / WORD_BITS] |= 1u64 << (j % WORD_BITS);
+            self.rows[j * self.words + i / WORD_BITS] |= 1u64 << (i % WORD_BITS);
         }
     }
 
     pub fn remove_edge(&mut self, i: usize, j: usize) {
-        self.neighbours[i] &= !(1u128 << j);
-        self.neighbours[j] &= !(1u128 << i);
+        self.rows[i * self.words + j / WORD_BITS] &= !(1u64 << (j % WORD_BITS));
+        self.rows[j * self.words + i / WORD_BITS] &= !(1u64 << (i % WORD_BITS));
     }
 
-    /// Neighbour bitset of robot i (bit j set for each neighbour j).
+    /// Robot i's neighbour bitset (bit j of word j / 64 set for each neighbour j).
+    pub fn row(&self, i: usize) -> &[u64] {
+        &self.rows[i * self.words..(i + 1) * self.words]
+    }
+
+    /// Neighbour bitset of robot i as the runtime's `u128` mask. The runtime's graphs have at
+    /// most `MAX_ROBOTS` robots; of a larger graph only neighbours below `MAX_ROBOTS` show.
     pub fn neighbour_bits(&self, i: usize) -> u128 {
-        self.neighbours[i]
+        debug_assert!(self.n <= MAX_ROBOTS, "a {}-robot graph has no u128 rows", self.n);
+        self.row(i).iter().take(2).enumerate().fold(0u128, |m, (w, &word)| m | (word as u128) << (w * WORD_BITS))
     }
 
     /// Open neighbourhood N(i), ascending.
     pub fn neighbours(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
-        bits(self.neighbours[i])
+        ones(self.row(i))
     }
 
     /// Closed neighbourhood N̄(i) = N(i) ∪ {i}, ascending.
     pub fn closed_neighbourhood(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
-        bits(self.neighbours[i] | (1u128 << i))
+        let below = self.neighbours(i).take_while(move |&j| j < i);
+        let above = self.neighbours(i).skip_while(move |&j| j < i);
+        below.chain(std::iter::once(i)).chain(above)
     }
 
     pub fn degree(&self, i: usize) -> usize {
-        self.neighbours[i].count_ones() as usize
+        self.row(i).iter().map(|w| w.count_ones() as usize).sum()
     }
 
     /// Edges (i, j) with i < j, sorted.
     pub fn edges(&self) -> Vec<(usize, usize)> {
-        (0..self.n)
-            .flat_map(|i| bits(self.neighbours[i]).filter(move |&j| j > i).map(move |j| (i, j)))
-            .collect()
+        (0..self.n).flat_map(|i| self.neighbours(i).filter(move |&j| j > i).map(move |j| (i, j))).collect()
     }
 
     pub fn edge_count(&self) -> usize {
-        self.neighbours.iter().map(|b| b.count_ones() as usize).sum::<usize>() / 2
+        self.rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() / 2
+    }
+
+    /// Connected components of the subgraph induced by `within`: the component index of each
+    /// robot (`None` outside `within`), components numbered by their smallest robot, and their
+    /// number.
+    pub fn components(&self, within: &RobotSet) -> (Vec<Option<usize>>, usize) {
+        let mut id = vec![None; self.n];
+        let mut count = 0;
+        let mut stack = Vec::new();
+        for start in within.iter().take_while(|&i| i < self.n) {
+            if id[start].is_some() {
+                continue;
+            }
+            id[start] = Some(count);
+            stack.push(start);
+            while let Some(i) = stack.pop() {
+                for j in self.neighbours(i) {
+                    if id[j].is_none() && within.contains(j) {
+                        id[j] = Some(count);
+                        stack.push(j);
+                    }
+                }
+            }
+            count += 1;
+        }
+        (id, count)
     }
 
     /// The closed adjacency matrix Ā = A + I.
@@ -146,23 +293,9 @@ impl Graph {
         crate::linalg::symmetric_eigenvalues(&self.laplacian())[1]
     }
 
-    /// Connectivity by breadth-first search (exact; agrees with λ_c > 0, eq. property_cnnct).
+    /// Connectivity by graph search (exact; agrees with λ_c > 0, eq. property_cnnct).
     pub fn is_connected(&self) -> bool {
-        if self.n <= 1 {
-            return true;
-        }
-        let all = all_robots(self.n);
-        let mut seen = 1u128;
-        let mut frontier = 1u128;
-        while frontier != 0 {
-            let mut next = 0u128;
-            for i in bits(frontier) {
-                next |= self.neighbours[i];
-            }
-            frontier = next & !seen;
-            seen |= next;
-        }
-        seen & all == all
+        self.components(&RobotSet::all(self.n)).1 <= 1
     }
 
     /// Edges of `self` that `other` lacks, and edges of `other` that `self` lacks: (added, removed)
@@ -191,12 +324,12 @@ pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-/// Bitmask of robots 0..count (bit i = robot index i; at most 128 robots).
+/// The runtime's bitmask of robots 0..count (bit i = robot index i; at most `MAX_ROBOTS`).
 pub fn all_robots(count: usize) -> u128 {
     if count >= 128 { u128::MAX } else { (1u128 << count) - 1 }
 }
 
-/// Indices of the set bits, ascending.
+/// Indices of the set bits of a runtime mask, ascending.
 pub fn bits(mut b: u128) -> impl Iterator<Item = usize> {
     std::iter::from_fn(move || {
         if b == 0 {
@@ -262,7 +395,7 @@ mod tests {
     fn rejects_bad_edges() {
         assert_eq!(Graph::from_edges(3, &[(0, 3)]), Err(GraphError::OutOfRange(1, 4, 3)));
         assert_eq!(Graph::from_edges(3, &[(1, 1)]), Err(GraphError::SelfLoop(2)));
-        assert_eq!(Graph::empty(129), Err(GraphError::TooManyRobots(129)));
+        assert_eq!(Graph::empty(MAX_PLANNER_ROBOTS + 1), Err(GraphError::TooManyRobots(MAX_PLANNER_ROBOTS + 1)));
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod scenario;
 pub mod sensors;
 pub mod team;
 
-pub use graph::{Graph, MAX_ROBOTS};
+pub use graph::{Graph, RobotSet, MAX_PLANNER_ROBOTS, MAX_ROBOTS};
 pub use exogenous::ExogenousModel;
 pub use scenario::{Scenario, ScenarioError};
 pub use sensors::SensorSet;

@@ -5,7 +5,7 @@
 //! Γ is held as one `SensorSet` per robot (row i of the binary resource matrix).
 
 use crate::gramian::observability_gramian;
-use crate::graph::{all_robots, bits, Graph};
+use crate::graph::{Graph, RobotSet};
 use crate::linalg::{lambda_min, numerical_rank, stack_rows, trace_of_inverse, RANK_TOLERANCE};
 use crate::observability::is_observable;
 use crate::sensors::{set_members, SensorSet, MAX_SENSOR_TYPES};
@@ -188,19 +188,19 @@ impl TeamModel {
 
     /// J = (1/N) Σ_i trace(O_i⁻¹); `None` (infinite) when some O_i is singular.
     pub fn objective(&self, graph: &Graph, gamma: &[SensorSet]) -> Option<f64> {
-        self.objective_over(graph, gamma, all_robots(graph.n()))
+        self.objective_over(graph, gamma, &RobotSet::all(graph.n()))
     }
 
     /// J over the robots of the mask `robots` (the alive ones, when robots are lost; dead robots
     /// must have no edges); `None` if the mask is empty or one of them is not OHO.
-    pub fn objective_over(&self, graph: &Graph, gamma: &[SensorSet], robots: u128) -> Option<f64> {
-        let robots = robots & all_robots(graph.n());
-        let count = robots.count_ones();
+    pub fn objective_over(&self, graph: &Graph, gamma: &[SensorSet], robots: &RobotSet) -> Option<f64> {
+        let robots: Vec<usize> = robots.iter().take_while(|&i| i < graph.n()).collect();
+        let count = robots.len();
         if count == 0 {
             return None;
         }
         let mut sum = 0.0;
-        for i in bits(robots) {
+        for &i in &robots {
             sum += self.robot_trace_inverse(graph, gamma, i)?;
         }
         Some(sum / count as f64)
