@@ -88,7 +88,8 @@ pub fn generated_instance(robots: usize, losing_oho: usize, seed: u64) -> Result
             for sensor in set_members(before[robot]) {
                 let mut after = before.clone();
                 after[robot] &= !(1 << sensor);
-                let losing = model.robots_without_oho(&graph, &after);
+                // Only the faulty robot's closed neighbourhood sees a change (the team was OHO).
+                let losing: Vec<usize> = graph.closed_neighbourhood(robot).filter(|&i| !model.robot_oho(&graph, &after, i)).collect();
                 if losing.len() == losing_oho && model.collectively_observable(&after) {
                     failures.push((robot, sensor, after, losing));
                 }
@@ -112,24 +113,31 @@ pub fn generated_instance(robots: usize, losing_oho: usize, seed: u64) -> Result
 }
 
 /// The Δ-disk graph with Δ = √(d̄ / (πN)) (mean degree ≈ d̄ in the unit square), made connected by
-/// repeatedly adding the shortest edge from robot 0's component to the rest.
+/// repeatedly adding the shortest edge from robot 0's component to the rest (ties: smallest
+/// reached robot, then smallest other robot). Each unreached robot keeps its nearest reached
+/// robot, so all the bridges cost O(N²) together.
 fn bridged_disk_graph(positions: &[[f64; 2]]) -> Graph {
     let n = positions.len();
     let delta = (TARGET_MEAN_DEGREE / (std::f64::consts::PI * n as f64)).sqrt();
     let mut g = Graph::disk(positions, delta).expect("robot count checked");
+    let mut reached = component_of_first(&g);
+    let mut fresh: Vec<usize> = (0..n).filter(|&i| reached[i]).collect();
+    let mut nearest = vec![(f64::INFINITY, usize::MAX); n];
     loop {
-        let reached = component_of_first(&g);
-        if reached.iter().all(|&r| r) {
-            return g;
+        for j in (0..n).filter(|&j| !reached[j]) {
+            for &i in &fresh {
+                let d = distance(positions[i], positions[j]);
+                if d.total_cmp(&nearest[j].0).then(i.cmp(&nearest[j].1)).is_lt() {
+                    nearest[j] = (d, i);
+                }
+            }
         }
-        let bridge = (0..n)
-            .filter(|&i| reached[i])
-            .flat_map(|i| (0..n).filter(|&j| !reached[j]).map(move |j| (i, j)))
-            .min_by(|a, b| distance(positions[a.0], positions[a.1]).total_cmp(&distance(positions[b.0], positions[b.1])));
-        match bridge {
-            Some((i, j)) => g.add_edge(i, j),
-            None => return g,
-        }
+        let bridge = (0..n).filter(|&j| !reached[j]).min_by(|&a, &b| nearest[a].0.total_cmp(&nearest[b].0).then(nearest[a].1.cmp(&nearest[b].1)).then(a.cmp(&b)));
+        let Some(j) = bridge else { return g };
+        g.add_edge(nearest[j].1, j);
+        let now = component_of_first(&g);
+        fresh = (0..n).filter(|&k| now[k] && !reached[k]).collect();
+        reached = now;
     }
 }
 
@@ -172,7 +180,8 @@ fn minimal_oho_resources(model: &TeamModel, graph: &Graph, rng: &mut ChaCha8Rng)
             continue;
         }
         gamma[i] &= !(1 << s);
-        if !model.team_oho(graph, &gamma) {
+        // The team was OHO; only robot i's closed neighbourhood can have lost it.
+        if !graph.closed_neighbourhood(i).all(|j| model.robot_oho(graph, &gamma, j)) {
             gamma[i] |= 1 << s;
         }
     }
