@@ -22,7 +22,11 @@
 //! ⟨O⁻², S_j⟩), infinite when no c partners can make i OHO (exact combinatorial test on sensor
 //! masks). A node's bound combines the robots by a small DP over how the 2·(budget left) new
 //! edge endpoints are shared out (each robot at most budget-left of them): this drops the
-//! requirement that both endpoints of an edge agree, so it is a valid relaxation.
+//! requirement that both endpoints of an edge agree, so it is a valid relaxation. A node is also
+//! infeasible when the non-OHO robots need more new edges than are left: robot i needs c_i
+//! partners bringing a sensor its neighbourhood lacks, and one edge serves two of them only if
+//! it joins two non-OHO robots that each bring the other such a sensor, so at least
+//! Σ_{unpaired} c_i + ⌈Σ_{paired} c_i / 2⌉ edges are needed.
 
 use nalgebra::DMatrix;
 use std::collections::HashMap;
@@ -93,6 +97,8 @@ pub(crate) struct Evaluator<'a> {
     incident: Vec<Vec<usize>>,
     /// Candidate partners' sensor sets at each robot (with multiplicity).
     partner_masks: Vec<Vec<SensorSet>>,
+    /// Candidate edges at each robot whose both endpoints are not OHO in the base graph.
+    blind_pairs: Vec<Vec<usize>>,
     robot_gramians: HashMap<SensorSet, DMatrix<f64>>,
     values: HashMap<(usize, Vec<SensorSet>), f64>,
     min_extra: HashMap<(usize, SensorSet), (Option<usize>, usize)>,
@@ -139,6 +145,7 @@ impl<'a> Evaluator<'a> {
             key: Vec::new(),
             incident: vec![Vec::new(); n],
             partner_masks: vec![Vec::new(); n],
+            blind_pairs: vec![Vec::new(); n],
             robot_gramians: HashMap::new(),
             values: HashMap::new(),
             min_extra: HashMap::new(),
@@ -189,6 +196,10 @@ impl<'a> Evaluator<'a> {
             ev.incident[v].push(idx);
             ev.partner_masks[u].push(gamma[v]);
             ev.partner_masks[v].push(gamma[u]);
+            if ev.base_value[u].is_infinite() && ev.base_value[v].is_infinite() {
+                ev.blind_pairs[u].push(idx);
+                ev.blind_pairs[v].push(idx);
+            }
         }
         ev
     }
@@ -515,6 +526,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let mut items = std::mem::take(&mut self.items);
         items.clear();
         let mut finite = 0.0;
+        // New edges the non-OHO robots need: c_i each, and an edge counts for two only between
+        // two such robots that each bring the other a missing sensor.
+        let (mut alone, mut shared) = (0, 0);
         for idx in 0..self.ev.alive.len() {
             let i = self.ev.alive[idx];
             let t = self.st.extra[i].len();
@@ -523,6 +537,11 @@ impl<'e, 'a> Searcher<'e, 'a> {
                     self.items = items;
                     return f64::INFINITY;
                 };
+                if self.pairable(i) {
+                    shared += c;
+                } else {
+                    alone += c;
+                }
                 for b in 0..width {
                     items.push(if b < c { f64::INFINITY } else { self.lb_at(i, t + b) });
                 }
@@ -534,6 +553,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
                     }
                 }
             }
+        }
+        if alone + shared.div_ceil(2) > remaining {
+            self.items = items;
+            return f64::INFINITY;
         }
         // Untouched OHO robots: for each share s only the `slots` best can matter (exchange argument).
         let mut chosen = std::mem::take(&mut self.chosen);
@@ -561,6 +584,17 @@ impl<'e, 'a> Searcher<'e, 'a> {
         self.items = items;
         self.chosen = chosen;
         (finite + dp) / self.ev.alive_count as f64 + self.st.dist
+    }
+
+    /// Whether non-OHO robot i has an allowed candidate edge to another non-OHO robot such that
+    /// each brings the other a sensor its neighbourhood lacks.
+    fn pairable(&self, i: usize) -> bool {
+        let gamma = self.ev.gamma;
+        self.ev.blind_pairs[i].iter().any(|&e| {
+            let (u, v) = self.ev.cand[e];
+            let k = if u == i { v } else { u };
+            self.allowed(e) && self.st.value[k].is_infinite() && gamma[k] & !self.st.mask[i] != 0 && gamma[i] & !self.st.mask[k] != 0
+        })
     }
 
     /// The base components merged by the added edges, and how many classes there are.
