@@ -30,6 +30,7 @@
 
 use nalgebra::DMatrix;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use team_model::linalg::trace_of_inverse;
 use team_model::{Graph, RobotSet, SensorSet, TeamModel};
 
@@ -37,6 +38,39 @@ use team_model::{Graph, RobotSet, SensorSet, TeamModel};
 /// optimum is proven to this relative tolerance (far below the 1e-9 the tests demand) and ties
 /// between equally good sets are not explored.
 pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
+
+/// The multiply-rotate hash of rustc (FxHash): the caches are keyed by small integers and sensor
+/// masks, for which SipHash's DoS resistance is not needed and its cost showed in profiles.
+#[derive(Default, Clone, Copy)]
+struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+
+    fn write_u32(&mut self, v: u32) {
+        self.write_u64(v.into());
+    }
+
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
 
 /// Components of the base graph merged by added edges: a union-find over the base components,
 /// so a node's connectivity costs O(added edges), not a graph search.
@@ -86,6 +120,9 @@ pub(crate) struct Evaluator<'a> {
     base_gramian: Vec<DMatrix<f64>>,
     /// trace((O_i⁰)⁻¹), infinite when robot i is not OHO in the base graph.
     base_value: Vec<f64>,
+    /// Alive robots that are not OHO in the base graph, ascending: the only ones that can be
+    /// non-OHO at a node.
+    blind: Vec<usize>,
     /// Candidate edges (u < v), sorted by `key` ascending.
     cand: Vec<(usize, usize)>,
     /// Distance cost of each candidate edge, in J units.
@@ -99,9 +136,10 @@ pub(crate) struct Evaluator<'a> {
     partner_masks: Vec<Vec<SensorSet>>,
     /// Candidate edges at each robot whose both endpoints are not OHO in the base graph.
     blind_pairs: Vec<Vec<usize>>,
-    robot_gramians: HashMap<SensorSet, DMatrix<f64>>,
-    values: HashMap<(usize, Vec<SensorSet>), f64>,
-    min_extra: HashMap<(usize, SensorSet), (Option<usize>, usize)>,
+    robot_gramians: FastMap<SensorSet, DMatrix<f64>>,
+    /// trace(O_i⁻¹) of robot i with the new partners' sensor sets (sorted) of the key.
+    values: Vec<FastMap<Vec<SensorSet>, f64>>,
+    min_extra: FastMap<(usize, SensorSet), (Option<usize>, usize)>,
     /// `lb[i][c]` as far as computed (it does not depend on the budget, so it is kept across
     /// searches), and the sorted ⟨O_i⁻², S_j⟩ of robot i's partners that the bound for c ≥ 2 uses.
     lb: Vec<Vec<f64>>,
@@ -140,15 +178,16 @@ impl<'a> Evaluator<'a> {
             base_mask,
             base_gramian: Vec::with_capacity(n),
             base_value: vec![f64::INFINITY; n],
+            blind: Vec::new(),
             cand: Vec::new(),
             cost: Vec::new(),
             key: Vec::new(),
             incident: vec![Vec::new(); n],
             partner_masks: vec![Vec::new(); n],
             blind_pairs: vec![Vec::new(); n],
-            robot_gramians: HashMap::new(),
-            values: HashMap::new(),
-            min_extra: HashMap::new(),
+            robot_gramians: FastMap::default(),
+            values: vec![FastMap::default(); n],
+            min_extra: FastMap::default(),
             lb: vec![Vec::new(); n],
             linear: vec![None; n],
             factorisations: 0,
@@ -172,6 +211,7 @@ impl<'a> Evaluator<'a> {
                 ev.base_value[i] = trace_of_inverse(&ev.base_gramian[i]).unwrap_or(f64::INFINITY);
             }
         }
+        ev.blind = ev.alive.iter().copied().filter(|&i| ev.base_value[i].is_infinite()).collect();
         let mut keyed: Vec<(f64, (usize, usize), f64)> = candidates
             .iter()
             .map(|&(u, v)| {
@@ -223,8 +263,7 @@ impl<'a> Evaluator<'a> {
         if !self.model.is_set_observable(mask) {
             return f64::INFINITY;
         }
-        let key = (i, extra.to_vec());
-        if let Some(&v) = self.values.get(&key) {
+        if let Some(&v) = self.values[i].get(extra) {
             return v;
         }
         let mut m = self.base_gramian[i].clone();
@@ -233,7 +272,7 @@ impl<'a> Evaluator<'a> {
         }
         self.factorisations += 1;
         let v = trace_of_inverse(&m).unwrap_or(f64::INFINITY);
-        self.values.insert(key, v);
+        self.values[i].insert(extra.to_vec(), v);
         v
     }
 
@@ -339,7 +378,7 @@ impl<'a> Evaluator<'a> {
             distinct.sort_unstable();
             distinct.dedup();
             let inv_sq = &inv * &inv;
-            let per_mask: HashMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
+            let per_mask: FastMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
             linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
             linear.sort_by(|a, b| b.total_cmp(a));
         }
@@ -388,6 +427,13 @@ pub(crate) struct Searcher<'e, 'a> {
     items: Vec<f64>,
     /// Scratch list of the untouched robots a bound uses.
     chosen: Vec<usize>,
+    /// Scratch rows of the allocation DP.
+    dp: [Vec<f64>; 2],
+    /// Scratch list of `active` robots.
+    active_scratch: Vec<usize>,
+    /// gainers[m]: untouched-at-the-root OHO robots that m + 1 new partners could improve
+    /// (base − lb[1 + m] > 0), ascending.
+    gainers: Vec<Vec<usize>>,
 }
 
 impl<'e, 'a> Searcher<'e, 'a> {
@@ -407,6 +453,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
             robots.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
             *list = robots.into_iter().map(|(_, i)| i).collect();
         }
+        let gainers = (0..=budget)
+            .map(|m| ev.alive.iter().copied().filter(|&i| ev.base_value[i].is_finite() && ev.base_value[i] - lb[i][(1 + m).min(budget + 1)] > 0.0).collect())
+            .collect();
         let st = State {
             added: Vec::new(),
             extra: vec![Vec::new(); n],
@@ -417,7 +466,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
             dist: 0.0,
             last_improvement: None,
         };
-        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new() }
+        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new(), dp: [Vec::new(), Vec::new()], gainers, active_scratch: Vec::new() }
     }
 
     pub(crate) fn run(mut self) -> SearchResult {
@@ -525,16 +574,28 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let slots = 2 * remaining;
         let mut items = std::mem::take(&mut self.items);
         items.clear();
+        // Only active robots differ from the base graph. The finite values are summed over every
+        // alive robot in ascending order, so that a bound is the same to the last bit whatever
+        // the node's history (children are ordered by bound, and ties between equally good sets
+        // go to the one found first).
+        let mut active = std::mem::take(&mut self.active_scratch);
+        self.active(&mut active);
         let mut finite = 0.0;
+        for &i in &self.ev.alive {
+            let v = self.st.value[i];
+            if v.is_finite() {
+                finite += v;
+            }
+        }
         // New edges the non-OHO robots need: c_i each, and an edge counts for two only between
         // two such robots that each bring the other a missing sensor.
         let (mut alone, mut shared) = (0, 0);
-        for idx in 0..self.ev.alive.len() {
-            let i = self.ev.alive[idx];
+        for &i in &active {
             let t = self.st.extra[i].len();
             if self.st.value[i].is_infinite() {
                 let Some(c) = self.ev.min_extra_partners(i, self.st.mask[i], remaining) else {
                     self.items = items;
+                    self.active_scratch = active;
                     return f64::INFINITY;
                 };
                 if self.pairable(i) {
@@ -545,15 +606,13 @@ impl<'e, 'a> Searcher<'e, 'a> {
                 for b in 0..width {
                     items.push(if b < c { f64::INFINITY } else { self.lb_at(i, t + b) });
                 }
-            } else {
-                finite += self.st.value[i];
-                if t > 0 {
-                    for b in 0..width {
-                        items.push(if b == 0 { 0.0 } else { (self.lb_at(i, t + b) - self.st.value[i]).min(0.0) });
-                    }
+            } else if t > 0 {
+                for b in 0..width {
+                    items.push(if b == 0 { 0.0 } else { (self.lb_at(i, t + b) - self.st.value[i]).min(0.0) });
                 }
             }
         }
+        self.active_scratch = active;
         if alone + shared.div_ceil(2) > remaining {
             self.items = items;
             return f64::INFINITY;
@@ -580,10 +639,24 @@ impl<'e, 'a> Searcher<'e, 'a> {
                 items.push(if b == 0 { 0.0 } else { (self.lb[i][b.min(self.budget + 1)] - self.ev.base_value[i]).min(0.0) });
             }
         }
-        let dp = min_sum_allocation(&items, width, slots);
+        let dp = min_sum_allocation_in(&items, width, slots, &mut self.dp);
         self.items = items;
         self.chosen = chosen;
         (finite + dp) / self.ev.alive_count as f64 + self.st.dist
+    }
+
+    /// The robots whose value can differ from the base graph's or that are not OHO: the base's
+    /// non-OHO robots and the endpoints of added edges, ascending.
+    fn active(&self, out: &mut Vec<usize>) {
+        out.clear();
+        out.extend_from_slice(&self.ev.blind);
+        for &e in &self.st.added {
+            let (u, v) = self.ev.cand[e];
+            out.push(u);
+            out.push(v);
+        }
+        out.sort_unstable();
+        out.dedup();
     }
 
     /// Whether non-OHO robot i has an allowed candidate edge to another non-OHO robot such that
@@ -677,7 +750,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn most_constrained_lost_robot(&self) -> Option<usize> {
         let gamma = self.ev.gamma;
         self.ev
-            .alive
+            .blind
             .iter()
             .copied()
             .filter(|&i| self.st.value[i].is_infinite())
@@ -730,7 +803,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let current = self.objective();
         let start = self.st.last_improvement.map_or(0, |l| l + 1);
         let saved_last = self.st.last_improvement;
-        let touched: Vec<usize> = self.ev.alive.iter().copied().filter(|&i| !self.st.extra[i].is_empty()).collect();
+        let mut touched: Vec<usize> = self.st.added.iter().flat_map(|&e| [self.ev.cand[e].0, self.ev.cand[e].1]).collect();
+        touched.sort_unstable();
+        touched.dedup();
         for e in start..self.ev.cand.len() {
             let (u, v) = self.ev.cand[e];
             if !self.allowed(e) || !self.st.extra[u].is_empty() || !self.st.extra[v].is_empty() {
@@ -771,8 +846,15 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let width = more + 1;
         let mut items = std::mem::take(&mut self.items);
         items.clear();
-        for idx in 0..self.ev.alive.len() {
-            let i = self.ev.alive[idx];
+        // Untouched robots that can gain (precomputed) merged with the active ones, ascending.
+        let mut active = std::mem::take(&mut self.active_scratch);
+        self.active(&mut active);
+        let gainers = std::mem::take(&mut self.gainers);
+        let untouched = gainers[more.min(gainers.len() - 1)].iter().copied().filter(|&i| self.st.extra[i].is_empty());
+        let mut robots: Vec<usize> = untouched.chain(active.iter().copied().filter(|&i| !self.st.extra[i].is_empty())).collect();
+        robots.sort_unstable();
+        robots.dedup();
+        for &i in &robots {
             let t = self.st.extra[i].len();
             let v = self.st.value[i];
             if v - self.lb_at(i, t + 1 + more) <= 0.0 {
@@ -782,7 +864,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
                 items.push(if s == 0 { 0.0 } else { (self.lb_at(i, t + 1 + s) - v).min(0.0) });
             }
         }
-        let dp = min_sum_allocation(&items, width, 2 * more);
+        self.gainers = gainers;
+        self.active_scratch = active;
+        let dp = min_sum_allocation_in(&items, width, 2 * more, &mut self.dp);
         self.items = items;
         -dp
     }
@@ -790,10 +874,19 @@ impl<'e, 'a> Searcher<'e, 'a> {
 
 /// min Σ_i cost_i(b_i) subject to Σ b_i ≤ slots, 0 ≤ b_i < width; `items` holds each cost_i as
 /// `width` consecutive entries (∞ allowed).
+#[cfg(test)]
 fn min_sum_allocation(items: &[f64], width: usize, slots: usize) -> f64 {
-    let mut dp = vec![f64::INFINITY; slots + 1];
+    min_sum_allocation_in(items, width, slots, &mut [Vec::new(), Vec::new()])
+}
+
+/// `min_sum_allocation` with caller-owned scratch rows, so a bound allocates nothing.
+fn min_sum_allocation_in(items: &[f64], width: usize, slots: usize, scratch: &mut [Vec<f64>; 2]) -> f64 {
+    let [dp, next] = scratch;
+    dp.clear();
+    dp.resize(slots + 1, f64::INFINITY);
     dp[0] = 0.0;
-    let mut next = dp.clone();
+    next.clear();
+    next.resize(slots + 1, f64::INFINITY);
     for cost in items.chunks(width) {
         for (c, slot) in next.iter_mut().enumerate() {
             let mut best = f64::INFINITY;
@@ -805,9 +898,9 @@ fn min_sum_allocation(items: &[f64], width: usize, slots: usize) -> f64 {
             }
             *slot = best;
         }
-        std::mem::swap(&mut dp, &mut next);
+        std::mem::swap(dp, next);
     }
-    dp.into_iter().fold(f64::INFINITY, f64::min)
+    dp.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
