@@ -1,5 +1,6 @@
 //! The planner benchmark: the structured exact planner (`planner`) on the paper scenario's
-//! decisions and on generated teams of N = 9 … 100 robots, the MISDP for budgets e = 1 … 3, and —
+//! decisions, on generated teams of N = 9 … 100 robots and on swarm-scale teams (N = 120 with 4
+//! and N = 1,000 with 10 robots losing OHO at once), the MISDP for budgets e = 1 … 3, and —
 //! in the same process, on the same instances — the SDP-relaxation branch and bound
 //! (`sdp_relaxation`), so the ratio structured : SDP B&B is measured, not quoted.
 //!
@@ -18,6 +19,9 @@ use thiserror::Error;
 const SDP_MAX_CHANGES: usize = 3;
 /// Seed of every generated instance (fixed so runs compare).
 const INSTANCE_SEED: u64 = 1;
+/// Search nodes a swarm-scale row may explore per decision, so that the row ends in seconds when
+/// the bound does not close; such a row shows `proved` NO and its gap.
+const SWARM_NODE_LIMIT: u64 = 20_000;
 
 #[derive(Debug, Error)]
 pub enum BenchError {
@@ -149,6 +153,9 @@ struct Sizes {
     paper_runs: usize,
     generated_runs: usize,
     generated_robots: &'static [usize],
+    /// (N, robots losing OHO, target in ms) of the swarm-scale rows.
+    swarm: &'static [(usize, usize, Option<f64>)],
+    swarm_runs: usize,
     misdp_runs: usize,
     misdp: &'static [(usize, usize)],
     sdp_runs: usize,
@@ -161,6 +168,8 @@ const FULL: Sizes = Sizes {
     paper_runs: 201,
     generated_runs: 11,
     generated_robots: &[9, 16, 32, 64, 100],
+    swarm: &[(120, 4, None), (1000, 10, Some(1000.0))],
+    swarm_runs: 3,
     misdp_runs: 11,
     misdp: &[(9, 1), (9, 2), (9, 3), (50, 1), (50, 2), (50, 3)],
     sdp_runs: 3,
@@ -172,6 +181,8 @@ const QUICK: Sizes = Sizes {
     paper_runs: 11,
     generated_runs: 3,
     generated_robots: &[9, 16, 100],
+    swarm: &[],
+    swarm_runs: 1,
     misdp_runs: 3,
     misdp: &[(9, 1), (9, 2), (50, 1), (50, 2)],
     sdp_runs: 1,
@@ -186,6 +197,7 @@ pub fn run_planner_benchmark(quick: bool) -> Result<BenchTable, BenchError> {
     let (model, decisions) = paper_fault_instances()?;
     let exact_medians = paper_rows(&model, &decisions, sizes, &mut rows)?;
     generated_rows(sizes, &mut rows)?;
+    swarm_rows(sizes, &mut rows)?;
     let misdp_medians = misdp_rows(sizes, &mut rows)?;
     sdp_paper_rows(&model, &decisions, &exact_medians, sizes, &mut rows)?;
     sdp_misdp_rows(&misdp_medians, sizes, &mut rows)?;
@@ -227,6 +239,19 @@ fn generated_rows(sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<(), BenchEr
     Ok(())
 }
 
+/// The exact policy on swarm-scale teams, with `SWARM_NODE_LIMIT`.
+fn swarm_rows(sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<(), BenchError> {
+    for &(robots, losing, target) in sizes.swarm {
+        let inst = generated(robots, losing)?;
+        let req = PlanRequest { faulty_robot: Some(inst.faulty_robot), node_limit: Some(SWARM_NODE_LIMIT), ..PlanRequest::new(&inst.model, &inst.resources, &inst.graph) };
+        let (times, out) = measure(sizes.swarm_runs, || Ok(plan(&req, &Policy::Exact)?))?;
+        let gap = if out.proved_optimal { String::new() } else { format!(", node limit {SWARM_NODE_LIMIT}: gap {:.3} of J = {:.3}", out.gap, out.objective.unwrap_or(f64::NAN)) };
+        let note = format!("{} edges, +{} added{gap}", inst.graph.edge_count(), out.added.len());
+        rows.push(timed_row(format!("N={robots}, {losing} losing OHO: exact"), Unit::Millis, &times, out.nodes, out.proved_optimal, target, note));
+    }
+    Ok(())
+}
+
 /// The MISDP instance of size `robots`: the generated team with one robot losing OHO.
 fn misdp_instance(robots: usize) -> Result<Instance, BenchError> {
     generated(robots, 1)
@@ -241,7 +266,11 @@ fn misdp_rows(sizes: &Sizes, rows: &mut Vec<BenchRow>) -> Result<Vec<MisdpMedian
     for &(robots, budget) in sizes.misdp {
         let inst = misdp_instance(robots)?;
         let (times, res) = measure(sizes.misdp_runs, || Ok(solve_misdp(&inst.model, &inst.resources, &inst.graph, budget)))?;
-        let target = (robots == 50 && budget == 2).then_some(100.0);
+        let target = match (robots, budget) {
+            (50, 2) => Some(100.0),
+            (50, 3) => Some(10.0),
+            _ => None,
+        };
         let note = match res.objective {
             Some(j) => format!("J = {j:.6}"),
             None => "infeasible".into(),
