@@ -399,6 +399,41 @@ mod tests {
     }
 
     #[test]
+    fn graphs_beyond_the_runtime_limit() {
+        let g = path(1000);
+        assert!(g.is_connected());
+        assert_eq!(g.edge_count(), 999);
+        assert_eq!(g.closed_neighbourhood(640).collect::<Vec<_>>(), vec![639, 640, 641]);
+        assert_eq!(g.row(640).len(), 1000usize.div_ceil(64));
+        let mut h = g.clone();
+        h.remove_edge(700, 701);
+        let (component, count) = h.components(&RobotSet::all(1000));
+        assert_eq!((count, component[700], component[701], component[999]), (2, Some(0), Some(1), Some(1)));
+        // Robot 400 left out: three pieces of the path.
+        let mut within = RobotSet::all(1000);
+        within.remove(400);
+        assert_eq!(h.components(&within).1, 3);
+        assert_eq!(h.components(&within).0[400], None);
+    }
+
+    #[test]
+    fn robot_sets_and_runtime_masks() {
+        let mask = (1u128 << 127) | (1u128 << 64) | 0b101;
+        let set = RobotSet::from(mask);
+        assert_eq!(set.iter().collect::<Vec<_>>(), vec![0, 2, 64, 127]);
+        assert_eq!(set.to_mask(), mask);
+        assert_eq!(set.len(), 4);
+        // Equality ignores trailing empty words.
+        let mut wide: RobotSet = [0, 2, 64, 127, 900].into_iter().collect();
+        wide.remove(900);
+        assert_eq!(wide, set);
+        assert_eq!(RobotSet::all(130).intersection(&set), set);
+        assert!(!RobotSet::all(3).contains(3) && RobotSet::all(3).contains(2));
+        let g = Graph::from_edges(128, &[(0, 127), (0, 64)]).unwrap();
+        assert_eq!(g.neighbour_bits(0), (1u128 << 127) | (1u128 << 64));
+    }
+
+    #[test]
     fn full_size_graph_connectivity() {
         let g = path(128);
         assert!(g.is_connected());
