@@ -4,7 +4,11 @@
 //! - iceoryx2 publish/subscribe + event, waiting on a WaitSet with [`Waiter::wait_until`] as every resmon
 //!   process does (`block`),
 //! - a Unix domain stream socket (std::os::unix::net) with spinning non-blocking reads (`poll`)
-//!   or blocking reads (`block`), carrying the same bytes.
+//!   or blocking reads (`block`), carrying the same bytes,
+//! - and the machine's two floors ([`floor`](super::floor)): a raw shared-memory ping-pong
+//!   spinning on a sequence word (`shm_floor`, poll) and the same with FUTEX_WAIT/FUTEX_WAKE
+//!   (`wake_floor`, block). Each iceoryx2 median is reported as a multiple of the floor of its
+//!   wait mode.
 //!
 //! Each round trip: t0 = clock before sending; the peer stamps its receive time t1 into the
 //! echo (the payload's tick/sequence field); t2 = clock when the echo is in hand. Round trip =
@@ -12,6 +16,7 @@
 //! sides copy the whole payload each way, as `Outbox::send` does.
 
 use super::stats::{human_bytes, human_ns, text_table, Percentiles};
+use super::floor::{Direction, FloorRegion};
 use super::{sys, BenchError, PrefixGuard};
 use core::fmt::Debug;
 use iceoryx2::port::listener::Listener;
@@ -78,6 +83,12 @@ pub struct IpcBenchArgs {
 pub enum Transport {
     Iceoryx2,
     Uds,
+    /// Raw shared memory, spinning (the hardware's floor; wait `poll` only).
+    #[value(name = "shm_floor")]
+    ShmFloor,
+    /// Raw shared memory with a futex wake-up (the kernel's floor; wait `block` only).
+    #[value(name = "wake_floor")]
+    WakeFloor,
 }
 
 /// How a receiver waits for the next message.
@@ -94,6 +105,16 @@ impl Transport {
         match self {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Uds => "uds",
+            Transport::ShmFloor => "shm_floor",
+            Transport::WakeFloor => "wake_floor",
+        }
+    }
+
+    /// The floor a transport's median is compared with, for wait mode `wait`.
+    pub fn floor_of(wait: Wait) -> Transport {
+        match wait {
+            Wait::Poll => Transport::ShmFloor,
+            Wait::Block => Transport::WakeFloor,
         }
     }
 }
@@ -310,14 +331,12 @@ pub fn run(args: &IpcBenchArgs) -> Result<IpcReport, BenchError> {
     let mut rows = Vec::new();
     let mut result = Ok(());
     'cases: for payload in PayloadKind::ALL {
-        for transport in [Transport::Iceoryx2, Transport::Uds] {
-            for &wait in waits {
-                match measure_case(&plan, transport, wait, payload) {
-                    Ok(row) => rows.push(row),
-                    Err(e) => {
-                        result = Err(e);
-                        break 'cases;
-                    }
+        for (transport, wait, _) in CASES.into_iter().filter(|(_, w, _)| waits.contains(w)) {
+            match measure_case(&plan, transport, wait, payload) {
+                Ok(row) => rows.push(row),
+                Err(e) => {
+                    result = Err(e);
+                    break 'cases;
                 }
             }
         }
@@ -357,12 +376,14 @@ fn tempfile_dir(prefix: &str) -> Result<PathBuf, BenchError> {
     Ok(dir)
 }
 
-/// The CSV of one latency (round trip or one way).
+/// The CSV of one latency (round trip or one way); `p50_over_floor` is the row's median over
+/// the median of its wait mode's floor for the same payload (empty if that was not measured).
 pub fn csv(rows: &[IpcRow], pick: impl Fn(&IpcRow) -> &Percentiles) -> String {
-    let mut s = String::from("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns\n");
+    let mut s = String::from("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns,p50_over_floor\n");
     for r in rows {
         let p = pick(r);
-        s.push_str(&format!("{},{},{},{:.0},{:.0},{:.0},{:.0},{:.0}\n", r.transport.name(), r.wait.name(), r.payload.size(), p.p50, p.p90, p.p99, p.p999, p.max));
+        let over = find(rows, Transport::floor_of(r.wait), r.wait, r.payload).map(|f| format!("{:.3}", p.p50 / pick(f).p50)).unwrap_or_default();
+        s.push_str(&format!("{},{},{},{:.0},{:.0},{:.0},{:.0},{:.0},{over}\n", r.transport.name(), r.wait.name(), r.payload.size(), p.p50, p.p90, p.p99, p.p999, p.max));
     }
     s
 }
@@ -371,12 +392,20 @@ fn find(rows: &[IpcRow], t: Transport, w: Wait, p: PayloadKind) -> Option<&IpcRo
     rows.iter().find(|r| r.transport == t && r.wait == w && r.payload == p)
 }
 
-/// The Unix socket's median round trip divided by iceoryx2's, for one wait mode.
-pub fn socket_ratio(rows: &[IpcRow], wait: Wait, payload: PayloadKind) -> Option<f64> {
-    let ice = find(rows, Transport::Iceoryx2, wait, payload)?;
-    let uds = find(rows, Transport::Uds, wait, payload)?;
-    Some(uds.round_trip.p50 / ice.round_trip.p50)
+/// A transport's median round trip divided by the floor's of the same wait mode and payload
+/// (poll: `shm_floor`, block: `wake_floor`).
+pub fn floor_ratio(rows: &[IpcRow], transport: Transport, wait: Wait, payload: PayloadKind) -> Option<f64> {
+    let row = find(rows, transport, wait, payload)?;
+    let floor = find(rows, Transport::floor_of(wait), wait, payload)?;
+    Some(row.round_trip.p50 / floor.round_trip.p50)
 }
+
+/// Largest payload the busy-polling target applies to.
+pub const POLL_TARGET_MAX_BYTES: usize = 1024;
+/// Targets: iceoryx2 busy-polling within this multiple of `shm_floor` (payloads up to
+/// [`POLL_TARGET_MAX_BYTES`]), blocking within this multiple of `wake_floor` (every payload).
+pub const POLL_TARGET_RATIO: f64 = 2.5;
+pub const BLOCK_TARGET_RATIO: f64 = 1.3;
 
 fn render_table(rows: &[IpcRow]) -> String {
     let mut out = String::from("Round trip (RTT) and one way, per case:\n");
@@ -398,35 +427,44 @@ fn render_table(rows: &[IpcRow]) -> String {
         })
         .collect();
     out.push_str(&text_table(&["transport", "wait", "payload", "bytes", "1-way p50", "RTT p50", "RTT p90", "RTT p99", "RTT p99.9", "RTT max"], &body));
-    out.push_str("\nMedian round trip, iceoryx2 : Unix socket (ratio = socket / iceoryx2):\n");
-    let ratio = |v: Option<f64>| v.map(|x| format!("1 : {x:.1}")).unwrap_or_else(|| "-".into());
+    out.push_str("\nMedian round trip against the machine's floors (× = iceoryx2 ÷ floor of the same wait mode):\n");
     let med = |t, w, p| find(rows, t, w, p).map(|r| human_ns(r.round_trip.p50)).unwrap_or_else(|| "-".into());
+    let times = |v: Option<f64>| v.map(|x| format!("{x:.2}×")).unwrap_or_else(|| "-".into());
     let body: Vec<Vec<String>> = PayloadKind::ALL
         .iter()
         .map(|&p| {
             vec![
                 p.label().into(),
                 human_bytes(p.size() as f64),
+                med(Transport::ShmFloor, Wait::Poll, p),
                 med(Transport::Iceoryx2, Wait::Poll, p),
+                times(floor_ratio(rows, Transport::Iceoryx2, Wait::Poll, p)),
                 med(Transport::Uds, Wait::Poll, p),
-                ratio(socket_ratio(rows, Wait::Poll, p)),
+                med(Transport::WakeFloor, Wait::Block, p),
                 med(Transport::Iceoryx2, Wait::Block, p),
+                times(floor_ratio(rows, Transport::Iceoryx2, Wait::Block, p)),
                 med(Transport::Uds, Wait::Block, p),
-                ratio(socket_ratio(rows, Wait::Block, p)),
             ]
         })
         .collect();
-    out.push_str(&text_table(&["payload", "size", "ice poll", "uds poll", "poll ratio", "ice block", "uds block", "block ratio"], &body));
-    let at_1k = |w| socket_ratio(rows, w, PayloadKind::Bytes1K);
-    let verdict = |v: Option<f64>| match v {
-        Some(x) if x >= 10.0 => format!("{x:.1}× (met)"),
-        Some(x) => format!("{x:.1}× (NOT met)"),
+    out.push_str(&text_table(&["payload", "size", "shm floor", "ice poll", "poll ×", "uds poll", "wake floor", "ice block", "block ×", "uds block"], &body));
+    // The worst ratio over the payloads a target covers.
+    let worst = |wait, max_bytes: usize| {
+        PayloadKind::ALL
+            .iter()
+            .filter(|p| p.size() <= max_bytes)
+            .filter_map(|&p| floor_ratio(rows, Transport::Iceoryx2, wait, p).map(|x| (x, p)))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+    };
+    let verdict = |v: Option<(f64, PayloadKind)>, target: f64| match v {
+        Some((x, p)) => format!("worst {x:.2}× ({}): {}", p.label(), if x <= target { "met" } else { "NOT met" }),
         None => "-".into(),
     };
     out.push_str(&format!(
-        "\ntarget: iceoryx2 p50 at least 10× below the Unix socket's at 1 KiB — poll {}, block {}\n",
-        verdict(at_1k(Wait::Poll)),
-        verdict(at_1k(Wait::Block))
+        "\ntargets: iceoryx2 poll ≤ {POLL_TARGET_RATIO}× shm floor at ≤ {} — {}; iceoryx2 block ≤ {BLOCK_TARGET_RATIO}× wake floor — {}\n",
+        human_bytes(POLL_TARGET_MAX_BYTES as f64),
+        verdict(worst(Wait::Poll, POLL_TARGET_MAX_BYTES), POLL_TARGET_RATIO),
+        verdict(worst(Wait::Block, usize::MAX), BLOCK_TARGET_RATIO)
     ));
     out
 }
@@ -453,10 +491,16 @@ fn measure_case(plan: &Plan, transport: Transport, wait: Wait, payload: PayloadK
             let path = plan.socket_dir.join(format!("{}-{}.sock", payload.label(), wait.name()));
             let _ = std::fs::remove_file(&path);
             let listener = UnixListener::bind(&path).map_err(BenchError::io(format!("cannot bind {}", path.display())))?;
-            let mut peer = PeerProcess::spawn(plan, transport, wait, payload, Some(&path))?;
+            let mut peer = PeerProcess::spawn(plan, transport, wait, payload, Some(PeerChannel::Socket(&path)))?;
             let stream = accept_before(&listener, Instant::now() + PEER_START_TIMEOUT, &mut peer)?;
             let _ = std::fs::remove_file(&path);
             let mut end = SocketEnd::<T>::new(stream, wait)?;
+            ping_pong::<T, _>(&mut end, plan, peer)?
+        }
+        Transport::ShmFloor | Transport::WakeFloor => {
+            let region = FloorRegion::create(std::mem::size_of::<T>()).map_err(BenchError::io("floor region"))?;
+            let peer = PeerProcess::spawn(plan, transport, wait, payload, Some(PeerChannel::Floor(region.raw_fd())))?;
+            let mut end = FloorEnd::<T>::new(region, Side::Bench, transport);
             ping_pong::<T, _>(&mut end, plan, peer)?
         }
     });
@@ -671,6 +715,50 @@ impl<T: BenchPayload> Exchange<T> for AttachedEnd<'_, T> {
     }
 }
 
+/// One side of a floor ping-pong: writes its direction's payload and sequence, reads the other's.
+struct FloorEnd<T: BenchPayload> {
+    region: FloorRegion,
+    side: Side,
+    block: bool,
+    /// Last sequence released on our direction / seen on the other.
+    sent: u32,
+    seen: u32,
+    _payload: std::marker::PhantomData<T>,
+}
+
+impl<T: BenchPayload> FloorEnd<T> {
+    fn new(region: FloorRegion, side: Side, transport: Transport) -> Self {
+        Self { region, side, block: transport == Transport::WakeFloor, sent: 0, seen: 0, _payload: std::marker::PhantomData }
+    }
+
+    fn directions(&self) -> (Direction, Direction) {
+        match self.side {
+            Side::Bench => (Direction::Ping, Direction::Pong),
+            Side::Peer => (Direction::Pong, Direction::Ping),
+        }
+    }
+}
+
+impl<T: BenchPayload> Exchange<T> for FloorEnd<T> {
+    fn send(&mut self, msg: &T) -> Result<(), BenchError> {
+        let (out, _) = self.directions();
+        // SAFETY: our direction's payload is ours to write (the peer has echoed the last one).
+        unsafe { std::ptr::copy_nonoverlapping(msg as *const T, self.region.payload_ptr(out) as *mut T, 1) };
+        self.sent = self.sent.wrapping_add(1);
+        self.region.release(out, self.sent, self.block);
+        Ok(())
+    }
+
+    fn receive(&mut self, deadline: Instant) -> Result<Option<u64>, BenchError> {
+        let (_, incoming) = self.directions();
+        let Some(seq) = self.region.acquire(incoming, self.seen, self.block, deadline) else { return Ok(None) };
+        self.seen = seq;
+        // Read in place, as the iceoryx2 end reads its sample. SAFETY: the peer finished the
+        // payload before releasing `seq`.
+        Ok(Some(unsafe { &*(self.region.payload_ptr(incoming) as *const T) }.stamp()))
+    }
+}
+
 /// A Unix stream socket end: whole payloads, written and read as bytes.
 struct SocketEnd<T: BenchPayload> {
     stream: UnixStream,
@@ -760,6 +848,13 @@ fn accept_before(listener: &UnixListener, deadline: Instant, peer: &mut PeerProc
     }
 }
 
+/// How the peer reaches the benchmark process besides iceoryx2.
+enum PeerChannel<'a> {
+    Socket(&'a Path),
+    /// The inherited fd of a floor's shared region.
+    Floor(std::os::fd::RawFd),
+}
+
 /// The peer child: killed (and reaped) on drop unless it exited.
 struct PeerProcess {
     child: Option<Child>,
@@ -767,11 +862,17 @@ struct PeerProcess {
 }
 
 impl PeerProcess {
-    fn spawn(plan: &Plan, transport: Transport, wait: Wait, payload: PayloadKind, socket: Option<&Path>) -> Result<Self, BenchError> {
+    fn spawn(plan: &Plan, transport: Transport, wait: Wait, payload: PayloadKind, channel: Option<PeerChannel>) -> Result<Self, BenchError> {
         let mut cmd = Command::new(&plan.peer_exe);
         cmd.args(["--prefix", &plan.prefix, "--transport", transport.name(), "--wait", wait.name(), "--payload", payload.label()]);
-        if let Some(s) = socket {
-            cmd.arg("--socket").arg(s);
+        match channel {
+            Some(PeerChannel::Socket(s)) => {
+                cmd.arg("--socket").arg(s);
+            }
+            Some(PeerChannel::Floor(fd)) => {
+                cmd.args(["--floor-fd", &fd.to_string()]);
+            }
+            None => {}
         }
         if let Some(cpu) = plan.peer_cpu {
             cmd.args(["--cpu", &cpu.to_string()]);
@@ -847,6 +948,9 @@ pub struct PeerArgs {
     /// Unix socket to connect to (transport uds).
     #[arg(long)]
     pub socket: Option<PathBuf>,
+    /// Inherited fd of the shared region (transports shm_floor and wake_floor).
+    #[arg(long)]
+    pub floor_fd: Option<i32>,
     /// Pin to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
@@ -867,7 +971,37 @@ pub fn run_peer(args: &PeerArgs) -> Result<(), BenchError> {
     with_payload!(payload, T => match args.transport {
         Transport::Iceoryx2 => echo_iceoryx2::<T>(args, payload),
         Transport::Uds => echo_socket::<T>(args),
+        Transport::ShmFloor | Transport::WakeFloor => echo_floor::<T>(args),
     })
+}
+
+fn echo_floor<T: BenchPayload>(args: &PeerArgs) -> Result<(), BenchError> {
+    let fd = args.floor_fd.ok_or_else(|| BenchError::Argument("--floor-fd is required with the floor transports".into()))?;
+    // SAFETY: the benchmark process made this memfd for T and passed its number; nothing else
+    // in this process uses it.
+    let region = unsafe { FloorRegion::inherit(fd, std::mem::size_of::<T>()) }.map_err(BenchError::io(format!("floor region fd {fd}")))?;
+    let mut end = FloorEnd::<T>::new(region, Side::Peer, args.transport);
+    loop {
+        // A long deadline: the parent's death ends this process (PDEATHSIG).
+        let Some(seq) = end.region.acquire(Direction::Ping, end.seen, end.block, Instant::now() + Duration::from_secs(3600)) else { continue };
+        let t1 = sys::now_ns();
+        end.seen = seq;
+        // SAFETY: the ping payload is a T the other side finished writing before it released
+        // `seq`, and it writes no more until this echo arrives.
+        let msg: &T = unsafe { &*(end.region.payload_ptr(Direction::Ping) as *const T) };
+        if msg.stamp() == STOP_STAMP {
+            return Ok(());
+        }
+        // Copies the whole payload, as the iceoryx2 peer copies the sample it echoes.
+        let out = end.region.payload_ptr(Direction::Pong) as *mut T;
+        // SAFETY: the pong payload is ours to write until we release it; the two do not overlap.
+        unsafe {
+            std::ptr::copy_nonoverlapping(msg as *const T, out, 1);
+            (*out).set_stamp(t1);
+        }
+        end.sent = end.sent.wrapping_add(1);
+        end.region.release(Direction::Pong, end.sent, end.block);
+    }
 }
 
 fn echo_iceoryx2<T: BenchPayload>(args: &PeerArgs, payload: PayloadKind) -> Result<(), BenchError> {
@@ -923,10 +1057,14 @@ fn echo_socket<T: BenchPayload>(args: &PeerArgs) -> Result<(), BenchError> {
     }
 }
 
-const CASES: [(Transport, Wait, RGBColor); 4] = [
+/// Every case measured for each payload, in this order (each floor next to what it bounds), and
+/// its colour in the plot.
+const CASES: [(Transport, Wait, RGBColor); 6] = [
+    (Transport::ShmFloor, Wait::Poll, RGBColor(0, 0, 0)),
     (Transport::Iceoryx2, Wait::Poll, RGBColor(0, 114, 178)),
-    (Transport::Iceoryx2, Wait::Block, RGBColor(86, 180, 233)),
     (Transport::Uds, Wait::Poll, RGBColor(213, 94, 0)),
+    (Transport::WakeFloor, Wait::Block, RGBColor(128, 128, 128)),
+    (Transport::Iceoryx2, Wait::Block, RGBColor(86, 180, 233)),
     (Transport::Uds, Wait::Block, RGBColor(230, 159, 0)),
 ];
 
@@ -1013,16 +1151,31 @@ mod tests {
     #[test]
     fn csv_has_the_documented_header_and_one_line_per_case() {
         let p = Percentiles::of(&[1.0, 2.0, 3.0]).unwrap();
+        let row = |transport, wait, p50| IpcRow { transport, wait, payload: PayloadKind::Bytes1K, round_trip: Percentiles { p50, ..p }, one_way: p };
         let rows = vec![
-            IpcRow { transport: Transport::Iceoryx2, wait: Wait::Poll, payload: PayloadKind::Bytes1K, round_trip: p, one_way: p },
-            IpcRow { transport: Transport::Uds, wait: Wait::Poll, payload: PayloadKind::Bytes1K, round_trip: Percentiles { p50: 20.0, ..p }, one_way: p },
+            row(Transport::ShmFloor, Wait::Poll, 1.0),
+            row(Transport::Iceoryx2, Wait::Poll, 2.0),
+            row(Transport::Uds, Wait::Poll, 20.0),
+            row(Transport::Iceoryx2, Wait::Block, 30.0),
         ];
         let text = csv(&rows, |r| &r.round_trip);
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines[0], "transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns");
-        assert_eq!(lines[1], "iceoryx2,poll,1024,2,3,3,3,3");
-        assert_eq!(lines.len(), 3);
-        assert_eq!(socket_ratio(&rows, Wait::Poll, PayloadKind::Bytes1K), Some(10.0));
-        assert_eq!(socket_ratio(&rows, Wait::Block, PayloadKind::Bytes1K), None);
+        assert_eq!(lines[0], "transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns,p50_over_floor");
+        assert_eq!(lines[1], "shm_floor,poll,1024,1,3,3,3,3,1.000");
+        assert_eq!(lines[2], "iceoryx2,poll,1024,2,3,3,3,3,2.000");
+        // No wake floor measured: the ratio is left empty.
+        assert_eq!(lines[4], "iceoryx2,block,1024,30,3,3,3,3,");
+        assert_eq!(lines.len(), 5);
+        assert_eq!(floor_ratio(&rows, Transport::Uds, Wait::Poll, PayloadKind::Bytes1K), Some(20.0));
+        assert_eq!(floor_ratio(&rows, Transport::Iceoryx2, Wait::Block, PayloadKind::Bytes1K), None);
+    }
+
+    #[test]
+    fn floor_transports_have_the_documented_names() {
+        use clap::ValueEnum;
+        for (t, w, _) in CASES {
+            assert_eq!(Transport::from_str(t.name(), false), Ok(t));
+            assert_eq!(Transport::floor_of(w).name(), if w == Wait::Poll { "shm_floor" } else { "wake_floor" });
+        }
     }
 }

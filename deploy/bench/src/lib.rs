@@ -2,8 +2,9 @@
 //!
 //! - [`ipc`]: two processes (this one and `resmon_bench_peer`) exchange the project's message
 //!   types over iceoryx2 (busy-polling and blocking on event + WaitSet) and over a Unix domain
-//!   socket, from 24 B to ~68 KiB: one-way and round-trip percentiles and the ratio
-//!   iceoryx2 : socket.
+//!   socket, from 24 B to ~68 KiB, beside the machine's floors ([`floor`]: raw shared memory,
+//!   spinning or woken by a futex): one-way and round-trip percentiles, and iceoryx2's median
+//!   as a multiple of the floor.
 //! - [`control_loop`]: the whole process set in lockstep for N robots (ticks/s, tick latency, CPU
 //!   per agent and tick, peak memory, shared memory), realtime at 30 Hz (CPU share of an agent),
 //!   and in-process timings of the pieces of one tick.
@@ -12,6 +13,7 @@
 //! unique iceoryx2 prefix, kills its peer processes on drop and removes its shared-memory files.
 
 pub mod control_loop;
+pub mod floor;
 pub mod ipc;
 mod plot;
 pub mod stats;
@@ -28,7 +30,7 @@ pub const DEFAULT_OUT_DIR: &str = "bench-results";
 /// `resmon bench …`.
 #[derive(Debug, clap::Subcommand)]
 pub enum BenchCommand {
-    /// Latency between two processes: iceoryx2 (poll and event + WaitSet) versus a Unix socket, per payload size.
+    /// Latency between two processes: iceoryx2 (poll and event + WaitSet), a Unix socket and the machine's shared-memory and wake-up floors, per payload size.
     Ipc(IpcBenchArgs),
     /// The full control loop for N = 9, 16, 32, 64 robots: ticks/s, tick latency, CPU, memory, and the pieces of a tick.
     Loop(LoopBenchArgs),

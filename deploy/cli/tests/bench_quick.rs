@@ -56,8 +56,9 @@ fn quick_ipc_benchmark_produces_every_figure() {
     let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
     println!("{}", report.table);
 
-    // Every payload × {iceoryx2, uds} × {poll, block}, each with every percentile finite and ordered.
-    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 4);
+    // Every payload × ({iceoryx2, uds} × {poll, block} + shm_floor poll + wake_floor block), each
+    // with every percentile finite and ordered.
+    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 6);
     for r in &report.rows {
         for p in [&r.round_trip, &r.one_way] {
             assert_eq!(p.count, ipc::QUICK_ITERATIONS, "{r:?}");
@@ -69,23 +70,33 @@ fn quick_ipc_benchmark_produces_every_figure() {
     }
     let csv = std::fs::read_to_string(out.path().join("ipc.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns"));
+    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns,p50_over_floor"));
     assert_eq!(lines.clone().count(), report.rows.len());
+    let mut floors = Vec::new();
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 8, "{line}");
-        assert!(["iceoryx2", "uds"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        assert_eq!(cells.len(), 9, "{line}");
+        assert!(["iceoryx2", "uds", "shm_floor", "wake_floor"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        // Every row, the floors' own included (1.000), has its ratio to the floor.
         assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        if cells[0].ends_with("_floor") {
+            floors.push((cells[0], cells[1]));
+            assert_eq!(cells[8], "1.000", "{line}");
+        }
     }
+    floors.dedup();
+    assert_eq!(floors.len(), 2 * ipc::PayloadKind::ALL.len(), "{floors:?}");
+    assert!(floors.iter().all(|f| *f == ("shm_floor", "poll") || *f == ("wake_floor", "block")), "{floors:?}");
     assert!(out.path().join("ipc_one_way.csv").exists());
     assert!(png_ok(&out.path().join("ipc.png")));
     // The table names the machine, the placement and a ratio for every payload.
     assert!(report.table.contains("machine:") && report.table.contains("placement:") && report.table.contains("SCHED_"), "{}", report.table);
     assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
     for k in ipc::PayloadKind::ALL {
-        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
-        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Block, k).is_some_and(f64::is_finite));
+        assert!(ipc::floor_ratio(&report.rows, ipc::Transport::Iceoryx2, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
+        assert!(ipc::floor_ratio(&report.rows, ipc::Transport::Iceoryx2, ipc::Wait::Block, k).is_some_and(f64::is_finite));
     }
+    assert!(report.table.contains("shm floor") && report.table.contains("wake floor") && report.table.contains("targets: iceoryx2 poll"), "{}", report.table);
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }
 
