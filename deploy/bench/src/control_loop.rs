@@ -134,6 +134,9 @@ pub struct LoopRow {
     pub deadline_misses: u64,
     /// Realtime: ticks that ended before every command of the tick had arrived.
     pub late_ticks: u64,
+    /// Lockstep: the computation-bound rate the pieces of the same run predict on this machine's
+    /// cores ([`predicted_ticks_per_s`]), if they were all timed.
+    pub ceiling_ticks_per_s: Option<f64>,
     /// Peak memory (not sampled across hosts: their shared memory is in their namespaces).
     pub memory: Memory,
 }
@@ -220,6 +223,11 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         let hosts = Placement::Hosts(layout.to_path_buf());
         rows.push(run_team(&generated_scenario(n, ticks)?, Mode::Lockstep, &out_dir, &bin_dir, &hosts)?);
         rows.push(run_team(&generated_scenario(n, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, &hosts)?);
+    }
+
+    let cores = sys::core_count();
+    for r in rows.iter_mut().filter(|r| r.mode.starts_with("lockstep")) {
+        r.ceiling_ticks_per_s = predicted_ticks_per_s(&pieces, r.robots, cores);
     }
 
     let files = vec![out_dir.join("loop.csv"), out_dir.join("loop_pieces.csv"), out_dir.join("loop_memory.csv"), out_dir.join("loop.png")];
@@ -435,6 +443,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         cpu_excludes_startup,
         deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
         late_ticks: world.late_ticks,
+        ceiling_ticks_per_s: None,
         memory: Memory {
             world_rss_kib: world.max_rss_kib,
             agent_rss_kib: agents.iter().map(|a| a.max_rss_kib).max().unwrap_or(0),
@@ -619,13 +628,22 @@ fn time_fanouts(s: &Scenario, tick: &mut WorldTick, iterations: usize) -> Result
 // ---------------------------------------------------------------------------------------------
 // Output.
 
+/// `ceiling_ticks_per_s` is empty where there is none (realtime rows, untimed pieces).
 pub fn loop_csv(rows: &[LoopRow]) -> String {
-    let mut s = String::from("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick\n");
+    let mut s = String::from("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s\n");
     for r in rows {
-        s.push_str(&format!("{},{},{:.1},{:.1},{:.1},{:.1}\n", r.robots, r.mode, r.ticks_per_s, r.p50_us, r.p99_us, r.cpu_us_per_agent_tick));
+        let ceiling = r.ceiling_ticks_per_s.map(|c| format!("{c:.1}")).unwrap_or_default();
+        s.push_str(&format!("{},{},{:.1},{:.1},{:.1},{:.1},{ceiling}\n", r.robots, r.mode, r.ticks_per_s, r.p50_us, r.p99_us, r.cpu_us_per_agent_tick));
     }
     s
 }
+
+/// Targets of a lockstep run: at least this share of its ceiling ...
+pub const CEILING_TARGET_SHARE: f64 = 0.6;
+/// ... with the 99th percentile tick within this multiple of the median.
+pub const TAIL_TARGET_RATIO: f64 = 2.5;
+/// Team sizes the targets are set for.
+pub const TARGET_ROBOTS: [usize; 2] = [9, 64];
 
 fn pieces_csv(pieces: &[PieceRow]) -> String {
     let mut s = String::from("robots,piece,scope,p50_us,p90_us,mean_us\n");
@@ -645,14 +663,14 @@ fn memory_csv(rows: &[LoopRow]) -> String {
     s
 }
 
-/// Agents' CPU per tick the pieces predict on `cores` CPUs, as ticks per second: the tick's
-/// serial parts (world, fan-outs) plus N agents' work spread over the cores.
 /// The mean of the piece of team size `n` whose name starts with `name`, if it was timed.
 fn piece_mean(pieces: &[PieceRow], n: usize, name: &str) -> Option<f64> {
     pieces.iter().find(|p| p.robots == n && p.piece.starts_with(name)).map(|p| p.mean_us).filter(|v| v.is_finite())
 }
 
-fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<f64> {
+/// The computation-bound ceiling: the ticks per second the pieces allow on `cores` CPUs, the
+/// tick's serial parts (world, fan-outs) plus N agents' `finish_tick` spread over the cores.
+pub fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<f64> {
     let get = |name: &str| piece_mean(pieces, n, name);
     let serial = get("world sense")? + get("WorldTick fan-out")? + get("measurement fan-out")?;
     let agents = get("agent finish_tick")? * n as f64;
@@ -661,9 +679,12 @@ fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Option<
 
 fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
     let mut out = String::from("Process set (world + N agents + base station + recorder):\n");
-    let target = |r: &LoopRow| match (r.mode, r.robots) {
-        ("lockstep", 9) => format!("≥ 1000/s: {}", if r.ticks_per_s >= 1000.0 { "met" } else { "NOT met" }),
-        ("lockstep", 64) => format!("≥ 100/s: {}", if r.ticks_per_s >= 100.0 { "met" } else { "NOT met" }),
+    let share = |r: &LoopRow| r.ceiling_ticks_per_s.map(|c| r.ticks_per_s / c);
+    let target = |r: &LoopRow| match (r.mode, share(r)) {
+        ("lockstep", Some(x)) if TARGET_ROBOTS.contains(&r.robots) => {
+            let met = x >= CEILING_TARGET_SHARE && r.p99_us <= TAIL_TARGET_RATIO * r.p50_us;
+            format!("≥ {:.0} % of ceiling, p99 ≤ {TAIL_TARGET_RATIO}× p50: {}", 100.0 * CEILING_TARGET_SHARE, if met { "met" } else { "NOT met" })
+        }
         _ => String::new(),
     };
     let body: Vec<Vec<String>> = rows
@@ -674,6 +695,8 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
                 r.mode.into(),
                 r.ticks.to_string(),
                 format!("{:.1}", r.ticks_per_s),
+                r.ceiling_ticks_per_s.map(|c| format!("{c:.0}")).unwrap_or_else(|| "-".into()),
+                share(r).map(|x| format!("{:.0} %", 100.0 * x)).unwrap_or_else(|| "-".into()),
                 format!("{:.0}", r.p50_us),
                 format!("{:.0}", r.p90_us),
                 format!("{:.0}", r.p99_us),
@@ -686,7 +709,7 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
             ]
         })
         .collect();
-    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "late ticks", "target"], &body));
+    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "ceiling", "of ceiling", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "late ticks", "target"], &body));
 
     out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 50 ms):\n");
     let kib = |k: u64| human_bytes(k as f64 * 1024.0);
@@ -773,7 +796,7 @@ fn ticks_per_second(path: &Path, rows: &[LoopRow]) -> Result<(), BenchError> {
     root.fill(&WHITE).map_err(|e| err(format!("{e:?}")))?;
     let lockstep: Vec<&LoopRow> = rows.iter().filter(|r| r.mode == "lockstep").collect();
     let n_max = lockstep.iter().map(|r| r.robots).max().unwrap_or(64).max(9) as f64;
-    let (y0, y1) = log_bounds(lockstep.iter().map(|r| r.ticks_per_s).chain([100.0, 1000.0]));
+    let (y0, y1) = log_bounds(lockstep.iter().flat_map(|r| [Some(r.ticks_per_s), r.ceiling_ticks_per_s]).flatten());
     let mut chart = ChartBuilder::on(&root)
         .caption("lockstep control loop: ticks per second", (FONT, 22))
         .margin(12)
@@ -798,10 +821,17 @@ fn ticks_per_second(path: &Path, rows: &[LoopRow]) -> Result<(), BenchError> {
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
     chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, blue.filled()))).map_err(|e| err(format!("{e:?}")))?;
     let red = RGBColor(213, 94, 0);
+    let ceiling: Vec<(f64, f64)> = lockstep.iter().filter_map(|r| r.ceiling_ticks_per_s.map(|c| (r.robots as f64, c))).collect();
     chart
-        .draw_series([(9.0, 1000.0), (64.0, 100.0)].map(|p| Cross::new(p, 7, red.stroke_width(2))))
+        .draw_series(LineSeries::new(ceiling.clone(), red.stroke_width(1)))
         .map_err(|e| err(format!("{e:?}")))?
-        .label("target (9: 1000/s, 64: 100/s)")
+        .label("computation-bound ceiling (pieces of the same run)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(1)));
+    let target: Vec<(f64, f64)> = ceiling.iter().filter(|(n, _)| TARGET_ROBOTS.contains(&(*n as usize))).map(|&(n, c)| (n, c * CEILING_TARGET_SHARE)).collect();
+    chart
+        .draw_series(target.into_iter().map(|p| Cross::new(p, 7, red.stroke_width(2))))
+        .map_err(|e| err(format!("{e:?}")))?
+        .label(format!("target ({:.0} % of the ceiling)", 100.0 * CEILING_TARGET_SHARE))
         .legend(move |(x, y)| Cross::new((x + 10, y), 5, red.stroke_width(2)));
     chart
         .configure_series_labels()
@@ -900,10 +930,15 @@ mod tests {
             cpu_excludes_startup: true,
             deadline_misses: 0,
             late_ticks: 0,
+            ceiling_ticks_per_s: Some(400.0),
             memory: Memory::default(),
         };
         let across = LoopRow { mode: "lockstep-hosts", ticks_per_s: 20.0, ..row.clone() };
         assert_eq!(memory_csv(&[row.clone(), across]).lines().count(), 2, "rows across hosts have no memory figures");
-        assert_eq!(loop_csv(&[row]), "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick\n9,lockstep,123.5,1.0,3.0,5.0\n");
+        let realtime = LoopRow { mode: "realtime", ceiling_ticks_per_s: None, ..row.clone() };
+        assert_eq!(
+            loop_csv(&[row, realtime]),
+            "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s\n9,lockstep,123.5,1.0,3.0,5.0,400.0\n9,realtime,123.5,1.0,3.0,5.0,\n"
+        );
     }
 }

@@ -145,12 +145,22 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(report.pieces.iter().all(|p| p.robots == 9 && p.p50_us.is_finite() && p.p90_us.is_finite() && p.mean_us.is_finite()));
     let csv = std::fs::read_to_string(out.path().join("loop.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick"));
+    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s"));
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 6, "{line}");
-        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        assert_eq!(cells.len(), 7, "{line}");
+        assert!(cells[2..6].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        // Lockstep rows have the computation-bound ceiling of the same run; realtime rows none.
+        if cells[1].starts_with("lockstep") {
+            assert!(cells[6].parse::<f64>().is_ok_and(|c| c.is_finite() && c > 0.0), "{line}");
+        } else {
+            assert_eq!(cells[6], "", "{line}");
+        }
     }
+    for r in report.rows.iter().filter(|r| r.mode.starts_with("lockstep")) {
+        assert!(r.ceiling_ticks_per_s.is_some_and(|c| c.is_finite() && c > 0.0), "{r:?}");
+    }
+    assert!(report.table.contains("of ceiling"), "{}", report.table);
     assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
     assert!(png_ok(&out.path().join("loop.png")));
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
