@@ -48,6 +48,8 @@ pub struct Waiter<'a> {
     recheck: Option<Duration>,
     /// See [`Self::spinning_for`].
     spin: Duration,
+    /// See [`Self::yielding_while_others_run`].
+    yield_while_busy: bool,
 }
 
 /// How soon a bridged process looks again after a wake-up that found its inputs incomplete:
@@ -58,6 +60,10 @@ pub const BRIDGE_RECHECK: Duration = Duration::from_millis(1);
 /// the recorder's hello) until the first tick: a bridge to another host passes on only what is
 /// sent after it connected, and a process that starts later must still get it before tick 0.
 pub const STARTUP_REPEAT: Duration = Duration::from_millis(50);
+
+/// A `sched_yield` that took at least this long let another process run: see
+/// [`Waiter::yielding_while_others_run`].
+pub const PRODUCTIVE_YIELD: Duration = Duration::from_micros(10);
 
 /// The first timeout of a wait (and after each event), after which all sources are swept.
 pub const SWEEP_SLICE_MIN: Duration = Duration::from_millis(1);
@@ -102,7 +108,7 @@ impl<'a> Waiter<'a> {
                 Ok((guard, source))
             })
             .collect::<Result<_, IpcError>>()?;
-        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO })
+        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO, yield_while_busy: false })
     }
 
     /// After a wake-up that left `ready()` false, look again within `recheck` (then at doubling
@@ -123,6 +129,19 @@ impl<'a> Waiter<'a> {
     /// wake-ups the inputs sent are consumed by a later wait, which then returns at once.
     pub fn spinning_for(mut self, spin: Duration) -> Self {
         self.spin = spin;
+        self
+    }
+
+    /// After the spin, keep looking at the inputs between `sched_yield`s for as long as each
+    /// yield let another process run (took [`PRODUCTIVE_YIELD`] or more), up to `WAIT_SLICE`;
+    /// block once a yield comes back at once. For a wait on inputs that several busy processes
+    /// send one after another (an agent's neighbours' measurements, the base station's
+    /// statuses): a sleeping receiver is woken by each sender whose input comes after it fell
+    /// asleep, ~8 wake-ups per agent and tick at N = 64, while one that yields lets the senders
+    /// run first and finds their inputs at its next look. An idle machine blocks at once, as
+    /// without it.
+    pub fn yielding_while_others_run(mut self) -> Self {
+        self.yield_while_busy = true;
         self
     }
 
@@ -148,6 +167,7 @@ impl<'a> Waiter<'a> {
         let started = Instant::now();
         let mut last_sweep = started;
         let spin_until = spins(self.spin, pace).then(|| started + self.spin);
+        let mut yield_until = self.yield_while_busy.then(|| started + WAIT_SLICE);
         loop {
             if ready() {
                 pace.record(started.elapsed());
@@ -159,6 +179,13 @@ impl<'a> Waiter<'a> {
             }
             if spin_until.is_some_and(|until| now < until) {
                 std::thread::yield_now();
+                continue;
+            }
+            if yield_until.is_some_and(|until| now < until) {
+                std::thread::yield_now();
+                if now.elapsed() < PRODUCTIVE_YIELD {
+                    yield_until = None;
+                }
                 continue;
             }
             let mut fired = false;
