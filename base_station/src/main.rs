@@ -56,11 +56,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
     let statuses_in = Inbox::<AgentStatus>::create(&shell.node, &shell.names, &ctx)?;
     let reports_in = Inbox::<FaultReport>::create(&shell.node, &shell.names, &ctx)?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
     // Reports need no wake-up: an agent sends them before its status, and a status that no
     // longer counts a sensor the station still has makes the station wait for the report (which
-    // may arrive after the status when it crosses hosts).
-    let waiter = shell.waiter(&waitset, &[&ticks_in, &statuses_in])?;
+    // may arrive after the status when it crosses hosts). The tick wait and the status wait each
+    // have their own WaitSet, as the agent's do: statuses that come before the tick no longer
+    // wake the tick wait, nor a late tick notification the status wait.
+    let (tick_waitset, status_waitset) = (WaitSetBuilder::new().create::<ipc::Service>()?, WaitSetBuilder::new().create::<ipc::Service>()?);
+    let tick_waiter = shell.waiter(&tick_waitset, &[&ticks_in])?;
+    // Across hosts the tunnels need the cores the yields would keep busy.
+    let status_waiter = shell.waiter(&status_waitset, &[&statuses_in])?;
+    let status_waiter = if shell.bridged() { status_waiter } else { status_waiter.yielding_while_others_run() };
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let records = JsonlWriter::append(&records_path)?;
     let (journal, entries) = Journal::open(&data_path(shell.run_dir(), "base.journal"))?;
@@ -76,7 +81,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (mut tick_pace, mut status_pace) = (WaitPace::default(), WaitPace::default());
     while let Some(deadline) = station.poll_timeout() {
         let waiting = station.waiting_for();
-        let pace = if waiting == Waiting::Tick { &mut tick_pace } else { &mut status_pace };
+        let (waiter, pace) = if waiting == Waiting::Tick { (&tick_waiter, &mut tick_pace) } else { (&status_waiter, &mut status_pace) };
         let end = waiter.wait_until_paced(deadline, pace, || {
             // Late subscribers (a restarted agent, whose hello wakes us during a status wait)
             // get the graph in force from the history, a late recorder the decisions.

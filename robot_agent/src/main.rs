@@ -73,12 +73,20 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     out.share.set_doorbells(&shell.node, core.graph_neighbours())?;
     let graphs_in = Inbox::<DesiredGraph>::create(&shell.node, &shell.names, &ctx)?;
     let acks_in = Inbox::<FaultAck>::create(&shell.node, &shell.names, &ctx)?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    // Woken only by what a tick waits for. Graphs and acks are drained on those wake-ups: the
-    // graph in force for tick t is published before WorldTick(t) (the world waits for it), and
-    // an ack is needed only at the next tick. Unwoken listeners stay notified, so their senders
-    // skip the wake-up syscall.
-    let waiter = shell.waiter(&waitset, &[&ticks_in, &doorbell])?;
+    // Woken only by what the current wait is for: the tick wait by ticks, the share wait by the
+    // doorbell, each on its own WaitSet. With both on one, the tick's notification, which the
+    // world sends the agents one after another while the first ones already share, woke most
+    // agents a second time in their share wait, and neighbours' rings woke them in the tick wait
+    // (their measurements are drained once the tick is in). A wake-up of the other wait stays
+    // pending and only makes its next wait return at once. Graphs and acks are drained on these
+    // wake-ups: the graph in force for tick t is published before WorldTick(t) (the world waits
+    // for it), and an ack is needed only at the next tick. Unwoken listeners stay notified, so
+    // their senders skip the wake-up syscall.
+    let (tick_waitset, share_waitset) = (WaitSetBuilder::new().create::<ipc::Service>()?, WaitSetBuilder::new().create::<ipc::Service>()?);
+    let tick_waiter = shell.waiter(&tick_waitset, &[&ticks_in])?;
+    // Across hosts the tunnels need the cores the yields would keep busy.
+    let share_waiter = shell.waiter(&share_waitset, &[&doorbell])?;
+    let share_waiter = if shell.bridged() { share_waiter } else { share_waiter.yielding_while_others_run() };
     let config = AgentConfig { mode: shell.args.mode, deadline: shell.deadline(), bridged: shell.bridged() };
     let mut agent = AgentProtocol::new(core, s.robot_count(), config, Instant::now());
     carry_out(&mut agent, &mut out)?;
@@ -88,7 +96,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (mut tick_pace, mut shares_pace, mut follow_failures) = (WaitPace::default(), WaitPace::default(), 0u64);
     while let Some(deadline) = agent.poll_timeout() {
         let end = if agent.waiting_for() == Waiting::Tick {
-            let end = waiter.wait_until_paced(deadline, &mut tick_pace, || {
+            let end = tick_waiter.wait_until_paced(deadline, &mut tick_pace, || {
                 // A restarted neighbour gets our last measurement, and a restarted base station
                 // our last status and reports, from the history.
                 let _ = (out.share.update_connections(), out.status.update_connections(), out.report.update_connections());
@@ -118,7 +126,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             shell.heartbeat();
             end
         } else {
-            waiter.wait_until_paced(deadline, &mut shares_pace, || {
+            share_waiter.wait_until_paced(deadline, &mut shares_pace, || {
                 // A restarted neighbour gets our measurement of this tick from the history.
                 let _ = out.share.update_connections();
                 // Only the neighbours still missing: the others sent theirs of this tick.
