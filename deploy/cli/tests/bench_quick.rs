@@ -56,8 +56,9 @@ fn quick_ipc_benchmark_produces_every_figure() {
     let report = ipc::run(&args).unwrap_or_else(|e| panic!("bench ipc --quick failed: {e}"));
     println!("{}", report.table);
 
-    // Every payload × {iceoryx2, uds} × {poll, block}, each with every percentile finite and ordered.
-    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 4);
+    // Every payload × ({iceoryx2, uds} × {poll, block} + shm_floor poll + wake_floor block), each
+    // with every percentile finite and ordered.
+    assert_eq!(report.rows.len(), ipc::PayloadKind::ALL.len() * 6);
     for r in &report.rows {
         for p in [&r.round_trip, &r.one_way] {
             assert_eq!(p.count, ipc::QUICK_ITERATIONS, "{r:?}");
@@ -69,23 +70,33 @@ fn quick_ipc_benchmark_produces_every_figure() {
     }
     let csv = std::fs::read_to_string(out.path().join("ipc.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns"));
+    assert_eq!(lines.next(), Some("transport,wait,payload_bytes,p50_ns,p90_ns,p99_ns,p999_ns,max_ns,p50_over_floor"));
     assert_eq!(lines.clone().count(), report.rows.len());
+    let mut floors = Vec::new();
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 8, "{line}");
-        assert!(["iceoryx2", "uds"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        assert_eq!(cells.len(), 9, "{line}");
+        assert!(["iceoryx2", "uds", "shm_floor", "wake_floor"].contains(&cells[0]) && ["poll", "block"].contains(&cells[1]), "{line}");
+        // Every row, the floors' own included (1.000), has its ratio to the floor.
         assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        if cells[0].ends_with("_floor") {
+            floors.push((cells[0], cells[1]));
+            assert_eq!(cells[8], "1.000", "{line}");
+        }
     }
+    floors.dedup();
+    assert_eq!(floors.len(), 2 * ipc::PayloadKind::ALL.len(), "{floors:?}");
+    assert!(floors.iter().all(|f| *f == ("shm_floor", "poll") || *f == ("wake_floor", "block")), "{floors:?}");
     assert!(out.path().join("ipc_one_way.csv").exists());
     assert!(png_ok(&out.path().join("ipc.png")));
     // The table names the machine, the placement and a ratio for every payload.
     assert!(report.table.contains("machine:") && report.table.contains("placement:") && report.table.contains("SCHED_"), "{}", report.table);
     assert!(report.table.contains("default idle policy"), "the table names the CPU idle policy: {}", report.table);
     for k in ipc::PayloadKind::ALL {
-        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
-        assert!(ipc::socket_ratio(&report.rows, ipc::Wait::Block, k).is_some_and(f64::is_finite));
+        assert!(ipc::floor_ratio(&report.rows, ipc::Transport::Iceoryx2, ipc::Wait::Poll, k).is_some_and(f64::is_finite));
+        assert!(ipc::floor_ratio(&report.rows, ipc::Transport::Iceoryx2, ipc::Wait::Block, k).is_some_and(f64::is_finite));
     }
+    assert!(report.table.contains("shm floor") && report.table.contains("wake floor") && report.table.contains("targets: iceoryx2 poll"), "{}", report.table);
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }
 
@@ -134,12 +145,22 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(report.pieces.iter().all(|p| p.robots == 9 && p.p50_us.is_finite() && p.p90_us.is_finite() && p.mean_us.is_finite()));
     let csv = std::fs::read_to_string(out.path().join("loop.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick"));
+    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s"));
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 6, "{line}");
-        assert!(cells[2..].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        assert_eq!(cells.len(), 7, "{line}");
+        assert!(cells[2..6].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
+        // Lockstep rows have the computation-bound ceiling of the same run; realtime rows none.
+        if cells[1].starts_with("lockstep") {
+            assert!(cells[6].parse::<f64>().is_ok_and(|c| c.is_finite() && c > 0.0), "{line}");
+        } else {
+            assert_eq!(cells[6], "", "{line}");
+        }
     }
+    for r in report.rows.iter().filter(|r| r.mode.starts_with("lockstep")) {
+        assert!(r.ceiling_ticks_per_s.is_some_and(|c| c.is_finite() && c > 0.0), "{r:?}");
+    }
+    assert!(report.table.contains("of ceiling"), "{}", report.table);
     assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
     assert!(png_ok(&out.path().join("loop.png")));
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
