@@ -6,7 +6,7 @@
 //!
 //! A channel sends about [`LIVE_RATE_HZ`] messages a second of wall-clock time (the newest
 //! one when it is due; the log of events is never thinned): a realtime run (30 Hz) goes out
-//! whole, a lockstep run (about 1,000 ticks a second) at the rate a viewer can show, so that the
+//! about whole, a lockstep run (about 1,000 ticks a second) at the rate a viewer can show, so that the
 //! server and the viewer do not take the cores the run needs. The recording keeps every tick.
 
 use crate::recording::tick_time_ns;
@@ -24,7 +24,7 @@ pub const CLIENT_BACKLOG: usize = 4096;
 pub const SERVER_NAME: &str = "resmon";
 /// About this many messages a second per channel go to the viewers: a channel skips a message
 /// that comes less than 0.8 / LIVE_RATE_HZ s after its last one, so a realtime run's ticks, which
-/// come every 1 / 30 s with some jitter, all go out.
+/// come every 1 / 30 s with some jitter, nearly all go out.
 pub const LIVE_RATE_HZ: f64 = 30.0;
 
 /// Why the live server did not start.
