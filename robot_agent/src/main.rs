@@ -84,11 +84,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // their senders skip the wake-up syscall.
     let (tick_waitset, share_waitset) = (WaitSetBuilder::new().create::<ipc::Service>()?, WaitSetBuilder::new().create::<ipc::Service>()?);
     let tick_waiter = shell.waiter(&tick_waitset, &[&ticks_in])?;
-    // Across hosts the tunnels need the cores the yields would keep busy.
     let share_waiter = shell.waiter(&share_waitset, &[&doorbell])?;
-    let share_waiter = if shell.bridged() { share_waiter } else { share_waiter.yielding_while_others_run() };
     let config = AgentConfig { mode: shell.args.mode, deadline: shell.deadline(), bridged: shell.bridged() };
     let mut agent = AgentProtocol::new(core, s.robot_count(), config, Instant::now());
+    let share_waiter = if agent.share_wait_yields() { share_waiter.yielding_while_others_run() } else { share_waiter };
     carry_out(&mut agent, &mut out)?;
     shell.signal_ready()?;
     info!("ready {:.1} ms after start", started.elapsed().as_secs_f64() * 1e3);

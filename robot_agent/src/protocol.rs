@@ -226,6 +226,13 @@ impl AgentProtocol {
         self.core.graph_neighbours()
     }
 
+    /// Whether the wait for the neighbours' measurements keeps yielding the CPU while other
+    /// processes run before it blocks: on one host the senders are what it yields to; across
+    /// hosts the tunnels need the cores the yields would keep busy.
+    pub fn share_wait_yields(&self) -> bool {
+        !self.config.bridged
+    }
+
     pub fn waiting_for(&self) -> Waiting {
         match self.phase {
             Phase::Tick { .. } => Waiting::Tick,

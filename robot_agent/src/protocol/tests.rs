@@ -362,3 +362,11 @@ fn a_robot_id_outside_the_team_is_named_in_the_error() {
         assert!(e.contains(&format!("--robot {bad}")) && e.contains("1..=9"), "{e}");
     }
 }
+
+#[test]
+fn the_share_wait_yields_on_one_host_only() {
+    let s = paper();
+    let t0 = Instant::now();
+    assert!(agent(&s, 1, Mode::Lockstep, false, t0).share_wait_yields());
+    assert!(!agent(&s, 1, Mode::Lockstep, true, t0).share_wait_yields());
+}
