@@ -63,9 +63,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // wake the tick wait, nor a late tick notification the status wait.
     let (tick_waitset, status_waitset) = (WaitSetBuilder::new().create::<ipc::Service>()?, WaitSetBuilder::new().create::<ipc::Service>()?);
     let tick_waiter = shell.waiter(&tick_waitset, &[&ticks_in])?;
-    // Across hosts the tunnels need the cores the yields would keep busy.
     let status_waiter = shell.waiter(&status_waitset, &[&statuses_in])?;
-    let status_waiter = if shell.bridged() { status_waiter } else { status_waiter.yielding_while_others_run() };
     let records_path = data_path(shell.run_dir(), "base.jsonl");
     let records = JsonlWriter::append(&records_path)?;
     let (journal, entries) = Journal::open(&data_path(shell.run_dir(), "base.journal"))?;
@@ -74,6 +72,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let config = StationConfig { mode: shell.args.mode, deadline: shell.deadline(), bridged: shell.bridged(), robot_lost_grace: grace, plan_delay };
     let core = StationCore::new(&shell.scenario, args.policy);
     let mut station = StationProtocol::new(core, config, &Saved { journal: entries, records: recorded }, Instant::now());
+    let status_waiter = if station.status_wait_yields() { status_waiter.yielding_while_others_run() } else { status_waiter };
     let mut out = Outlets { journal, records, graph, ack, decisions, ctx: ctx.clone() };
     carry_out(&mut station, &mut out)?;
     shell.signal_ready()?;

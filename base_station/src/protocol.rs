@@ -197,6 +197,13 @@ impl StationProtocol {
         self.deadline_misses
     }
 
+    /// Whether the wait for the statuses keeps yielding the CPU while other processes run before
+    /// it blocks: on one host the agents are what it yields to; across hosts the tunnels need the
+    /// cores the yields would keep busy.
+    pub fn status_wait_yields(&self) -> bool {
+        !self.config.bridged
+    }
+
     pub fn waiting_for(&self) -> Waiting {
         match self.phase {
             Phase::Tick { .. } => Waiting::Tick,

@@ -418,3 +418,11 @@ fn the_grace_period_and_the_plan_delay_are_checked_with_clear_errors() {
     let e = plan_delay(Some("soon")).unwrap_err();
     assert!(e.contains(PLAN_DELAY_ENV) && e.contains("\"soon\""), "{e}");
 }
+
+#[test]
+fn the_status_wait_yields_on_one_host_only() {
+    let s = paper();
+    let t0 = Instant::now();
+    assert!(station_with(&s, config(Mode::Lockstep, false), &Saved::default(), t0).status_wait_yields());
+    assert!(!station_with(&s, config(Mode::Lockstep, true), &Saved::default(), t0).status_wait_yields());
+}
