@@ -37,11 +37,24 @@ pub fn robot_index(robot: usize, robot_count: usize) -> Result<usize, String> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AgentConfig {
     pub mode: Mode,
-    /// Lockstep: how long to wait for the neighbours' measurements of a tick (`--deadline-ms`).
+    /// Lockstep: the tick deadline (`--deadline-ms`), which the world and the base station keep
+    /// too; the neighbours' measurements are awaited for part of it ([`Self::share_wait`]).
     pub deadline: Duration,
     /// The run spans bridged domains (`--qos bridged`): our measurement is sent again until the
     /// next one (see [`AgentProtocol::handle_timeout`]).
     pub bridged: bool,
+}
+
+impl AgentConfig {
+    /// How long a tick waits for the neighbours' measurements. In lockstep half the deadline: a
+    /// neighbour cut off (its host's link down) then costs this robot a late answer, not the
+    /// world's deadline, and the base station does not take this robot for lost with it.
+    pub fn share_wait(&self) -> Duration {
+        match self.mode {
+            Mode::Lockstep => self.deadline / 2,
+            Mode::Realtime => REALTIME_SHARE_WAIT,
+        }
+    }
 }
 
 /// Something the process is to do, in the order given.
@@ -390,10 +403,7 @@ impl AgentProtocol {
         let expected_mask = expected.iter().fold(0u128, |m, &j| m | 1u128 << j);
         self.outputs.push_back(Output::Share { to: expected_mask });
         self.share_sent = self.config.bridged.then_some((expected_mask, now));
-        let wait = match self.config.mode {
-            Mode::Lockstep => self.config.deadline,
-            Mode::Realtime => REALTIME_SHARE_WAIT,
-        };
+        let wait = self.config.share_wait();
         let poses = std::mem::take(&mut input.poses);
         self.phase = Phase::Shares { tick: t, poses, own, expected, expected_mask, until: now + wait };
         Ok(())

@@ -97,6 +97,9 @@ pub const TUNNEL_BINARY: &str = "resmon_tunnel";
 /// Where, in its working directory, the tunnel finds its two configurations.
 pub const ZENOH_FILE: &str = "zenoh.json5";
 pub const ICEORYX2_FILE: &str = "config/iceoryx2.toml";
+/// How long a zenoh publication may wait for a peer's full transmission queue before that
+/// peer's session is closed, microseconds (see [`HostLayout::zenoh_config`]).
+pub const BLOCK_BEFORE_CLOSE_US: u64 = 250_000;
 
 
 fn default_tunnel_command() -> String {
@@ -331,11 +334,15 @@ impl HostLayout {
     /// multicast scouting and `[::]` listener advertise nothing usable on link-local networks),
     /// and blocking congestion control on every key: zenoh's default drops a sample when the
     /// transmission queue stays full for 1 ms, which lost whole WorldTicks on a busy 2-core host.
+    /// A peer whose queue stays full for [`BLOCK_BEFORE_CLOSE_US`] (its link is down) has its
+    /// session closed instead of holding the tunnel (zenoh's default is 5 s, in which every other
+    /// host's traffic waits too); connecting peers retry every 0.2–1 s, so a link that comes back
+    /// is used again within about a second.
     pub fn zenoh_config(&self, index: usize, addresses: &[IpAddr]) -> String {
         let listen = self.endpoint(index, addresses[index]);
         let connect: Vec<String> = (0..index).map(|j| format!("\"{}\"", self.endpoint(j, addresses[j]))).collect();
         format!(
-            "{{\n  mode: \"peer\",\n  listen: {{ endpoints: [\"{listen}\"] }},\n  connect: {{ endpoints: [{}] }},\n  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},\n  qos: {{ publication: [{{ key_exprs: [\"**\"], config: {{ congestion_control: \"block\" }} }}] }},\n}}\n",
+            "{{\n  mode: \"peer\",\n  listen: {{ endpoints: [\"{listen}\"] }},\n  connect: {{ endpoints: [{}], retry: {{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }} }},\n  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},\n  qos: {{ publication: [{{ key_exprs: [\"**\"], config: {{ congestion_control: \"block\" }} }}] }},\n  transport: {{ link: {{ tx: {{ queue: {{ congestion_control: {{ block: {{ wait_before_close: {BLOCK_BEFORE_CLOSE_US} }} }} }} }} }} }},\n}}\n",
             connect.join(", ")
         )
     }
@@ -478,11 +485,13 @@ robots = [6, 7, 8, 9]
         }
         // Listens on its own port, connects to the host before it only.
         assert!(plan.zenoh_config.contains(r#"listen: { endpoints: ["tcp/10.0.0.2:7500"] }"#), "{}", plan.zenoh_config);
-        assert!(plan.zenoh_config.contains(r#"connect: { endpoints: ["tcp/10.0.0.1:7447"] }"#), "{}", plan.zenoh_config);
+        assert!(plan.zenoh_config.contains(r#"connect: { endpoints: ["tcp/10.0.0.1:7447"], retry"#), "{}", plan.zenoh_config);
+        // A peer that cannot take data is closed after a quarter second, not after zenoh's 5 s.
+        assert!(plan.zenoh_config.contains("block: { wait_before_close: 250000 }"), "{}", plan.zenoh_config);
         let last = layout.zenoh_config(2, &addresses);
         assert!(last.contains(r#"listen: { endpoints: ["tcp/[fe80::2]:7447"] }"#), "{last}");
-        assert!(last.contains(r#"connect: { endpoints: ["tcp/10.0.0.1:7447", "tcp/10.0.0.2:7500"] }"#), "{last}");
-        assert!(layout.zenoh_config(0, &addresses).contains("connect: { endpoints: [] }"));
+        assert!(last.contains(r#"connect: { endpoints: ["tcp/10.0.0.1:7447", "tcp/10.0.0.2:7500"], retry"#), "{last}");
+        assert!(layout.zenoh_config(0, &addresses).contains("connect: { endpoints: [], retry"));
     }
 
     #[test]

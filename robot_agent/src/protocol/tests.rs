@@ -262,7 +262,7 @@ fn across_hosts_our_measurement_is_sent_again_until_the_tick_ends() {
     let mut b = agent(&s, 7, Mode::Lockstep, false, t0);
     b.handle_world_tick(&world_tick(&s, 0, 0, 7, s.initial_resources[7]));
     b.advance(t0).unwrap();
-    assert_eq!(b.poll_timeout(), Some(t0 + DEADLINE));
+    assert_eq!(b.poll_timeout(), Some(t0 + DEADLINE / 2));
     b.handle_timeout(t1).unwrap();
     assert_eq!(drain(&mut b), vec![Output::Status, Output::Share { to: mask(&[0, 1, 6]) }]);
 }
@@ -369,4 +369,26 @@ fn the_share_wait_yields_on_one_host_only() {
     let t0 = Instant::now();
     assert!(agent(&s, 1, Mode::Lockstep, false, t0).share_wait_yields());
     assert!(!agent(&s, 1, Mode::Lockstep, true, t0).share_wait_yields());
+}
+
+#[test]
+fn a_neighbour_cut_off_costs_half_the_deadline_so_the_robot_still_answers_the_world_in_time() {
+    let s = paper();
+    let t0 = Instant::now();
+    let mut a = agent(&s, 7, Mode::Lockstep, true, t0);
+    drain(&mut a);
+    a.handle_world_tick(&world_tick(&s, 0, 0, 7, s.initial_resources[7]));
+    a.advance(t0).unwrap();
+    drain(&mut a);
+    assert_eq!(a.waiting_for(), Waiting::Shares);
+    // Still waiting just before half the deadline, done at it, with the status out.
+    a.handle_timeout(t0 + DEADLINE / 2 - Duration::from_millis(1)).unwrap();
+    assert_eq!(a.waiting_for(), Waiting::Shares);
+    a.handle_timeout(t0 + DEADLINE / 2).unwrap();
+    assert_eq!(a.waiting_for(), Waiting::Tick);
+    assert!(drain(&mut a).contains(&Output::Status), "the tick's answer goes out");
+    assert_eq!(a.deadline_misses(), 1);
+    // In realtime the wait is the short realtime one, not a share of the deadline.
+    let realtime = AgentConfig { mode: Mode::Realtime, deadline: DEADLINE, bridged: false };
+    assert_eq!(realtime.share_wait(), REALTIME_SHARE_WAIT);
 }
