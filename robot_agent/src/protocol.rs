@@ -26,6 +26,8 @@ mod tests;
 pub const REALTIME_SHARE_WAIT: Duration = Duration::from_millis(10);
 /// How long to wait for the next tick before checking again (the world may still be starting).
 pub const IDLE_WAIT: Duration = Duration::from_secs(1);
+/// Across hosts, how long an answered tick waits for the next before the answer goes out again.
+pub const BRIDGED_ANSWER_REPEAT: Duration = Duration::from_millis(250);
 
 /// The 0-based index of `--robot ROBOT` (1-based, as in the scenario) in a team of
 /// `robot_count`, or why it is not in the team.
@@ -178,6 +180,8 @@ pub struct AgentProtocol {
     /// Across hosts only: the robots our last measurement went to, and when it was last sent.
     share_sent: Option<(u128, Instant)>,
     status: Box<AgentStatus>,
+    /// The command of the tick last answered (sent again with the status across hosts).
+    last_command: Option<VelocityCommand>,
     saved_state: AgentState,
     phase: Phase,
     deadline_misses: u64,
@@ -203,6 +207,7 @@ impl AgentProtocol {
             share: Box::new(SharedMeasurement::zeroed()),
             share_sent: None,
             status,
+            last_command: None,
             phase: Phase::Tick { until: now + IDLE_WAIT },
             deadline_misses: 0,
             outputs: VecDeque::from([Output::Status]),
@@ -211,6 +216,11 @@ impl AgentProtocol {
 
     pub fn core(&self) -> &AgentCore {
         &self.core
+    }
+
+    /// How long to wait for the next tick before repeating ourselves.
+    fn idle_wait(&self) -> Duration {
+        if self.config.bridged { BRIDGED_ANSWER_REPEAT } else { IDLE_WAIT }
     }
 
     /// Ticks handled late: the graph in force or (lockstep) a neighbour's measurement did not
@@ -356,8 +366,13 @@ impl AgentProtocol {
                 if !self.input.pending {
                     if self.status.tick == AgentStatus::HELLO {
                         self.outputs.push_back(Output::Status);
+                    } else if let Some(command) = self.last_command.filter(|_| self.config.bridged) {
+                        // A tunnel that restarted lost what crossed it meanwhile: the world or
+                        // the base station may still be waiting for this answer.
+                        self.outputs.push_back(Output::Command(command));
+                        self.outputs.push_back(Output::Status);
                     }
-                    self.phase = Phase::Tick { until: now + IDLE_WAIT };
+                    self.phase = Phase::Tick { until: now + self.idle_wait() };
                     return Ok(());
                 }
                 self.deadline_misses += 1;
@@ -411,7 +426,8 @@ impl AgentProtocol {
 
     /// Fuses what arrived of the tick begun, and outputs its reports, record, command and status.
     fn end_tick(&mut self, now: Instant, deadline_passed: bool) -> Result<(), InvalidMessage> {
-        let phase = std::mem::replace(&mut self.phase, Phase::Tick { until: now + IDLE_WAIT });
+        let until = now + self.idle_wait();
+        let phase = std::mem::replace(&mut self.phase, Phase::Tick { until });
         let Phase::Shares { tick: t, poses, own, expected, .. } = phase else {
             self.phase = phase;
             return Ok(());
@@ -452,7 +468,9 @@ impl AgentProtocol {
                 ControlMode::Stopped => QpMode::Stopped,
             },
         }));
-        self.outputs.push_back(Output::Command(VelocityCommand { robot: me as u32, tick: t, v: out.v, omega: out.omega, epoch: core.epoch() }));
+        let command = VelocityCommand { robot: me as u32, tick: t, v: out.v, omega: out.omega, epoch: core.epoch() };
+        self.last_command = Some(command);
+        self.outputs.push_back(Output::Command(command));
         let status = &mut self.status;
         status.tick = t;
         status.epoch = core.epoch();

@@ -3,7 +3,7 @@ use crate::agent::{OutgoingReport, REPORT_RETRY_TICKS};
 use team_model::graph::all_robots;
 use team_model::Scenario;
 
-const DEADLINE: Duration = Duration::from_millis(100);
+const DEADLINE: Duration = Duration::from_millis(200);
 
 fn paper() -> Scenario {
     team_model::embedded::paper()
@@ -391,4 +391,28 @@ fn a_neighbour_cut_off_costs_half_the_deadline_so_the_robot_still_answers_the_wo
     // In realtime the wait is the short realtime one, not a share of the deadline.
     let realtime = AgentConfig { mode: Mode::Realtime, deadline: DEADLINE, bridged: false };
     assert_eq!(realtime.share_wait(), REALTIME_SHARE_WAIT);
+}
+
+#[test]
+fn across_hosts_an_answer_goes_out_again_while_no_next_tick_comes() {
+    let s = paper();
+    let t0 = Instant::now();
+    for bridged in [true, false] {
+        let mut a = agent(&s, 7, Mode::Lockstep, bridged, t0);
+        drain(&mut a);
+        let answered = tick_alone(&s, &mut a, 0, s.initial_resources[7], t0);
+        let command = answered.iter().find_map(|o| if let Output::Command(c) = o { Some(*c) } else { None }).expect("tick 0 answered");
+        // tick_alone ended tick 0 at its deadline.
+        let idle_end = t0 + DEADLINE + if bridged { BRIDGED_ANSWER_REPEAT } else { IDLE_WAIT };
+        a.handle_timeout(idle_end - Duration::from_millis(1)).unwrap();
+        assert!(!drain(&mut a).iter().any(|o| matches!(o, Output::Command(_) | Output::Status)), "not before the idle wait is over");
+        a.handle_timeout(idle_end).unwrap();
+        let again: Vec<Output> = drain(&mut a).into_iter().filter(|o| !matches!(o, Output::ShareAgain { .. })).collect();
+        if bridged {
+            assert_eq!(again, vec![Output::Command(command), Output::Status], "a tunnel that restarted may have lost them");
+            assert_eq!(a.status().tick, 0);
+        } else {
+            assert!(again.is_empty(), "on one host nothing is lost: {again:?}");
+        }
+    }
 }
