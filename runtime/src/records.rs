@@ -221,6 +221,44 @@ pub fn read_jsonl<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordErro
     Ok(out)
 }
 
+/// Follows a JSON-lines file another process appends to: each [`JsonlTail::read_new`] returns
+/// the complete lines added since the last call (a line still being written waits for its
+/// newline). A file not there yet has no lines.
+#[derive(Debug, Clone)]
+pub struct JsonlTail {
+    path: PathBuf,
+    offset: u64,
+}
+
+impl JsonlTail {
+    pub fn new(path: PathBuf) -> Self {
+        Self { path, offset: 0 }
+    }
+
+    /// The records of the new complete lines; lines that do not parse as `T` are skipped.
+    pub fn read_new<T: DeserializeOwned>(&mut self) -> Vec<T> {
+        use std::io::{Seek, SeekFrom};
+        let mut out = Vec::new();
+        let Ok(mut file) = File::open(&self.path) else { return out };
+        if file.seek(SeekFrom::Start(self.offset)).is_err() {
+            return out;
+        }
+        let mut reader = BufReader::new(file);
+        let mut line = String::new();
+        while let Ok(n) = reader.read_line(&mut line) {
+            if n == 0 || !line.ends_with('\n') {
+                break;
+            }
+            self.offset += n as u64;
+            if let Ok(record) = serde_json::from_str(&line) {
+                out.push(record);
+            }
+            line.clear();
+        }
+        out
+    }
+}
+
 /// The last complete record of a JSON-lines file, read from its end (a restarted process needs
 /// only its latest record, and the file grows with the run). `None` when there is none.
 pub fn read_last_jsonl<T: DeserializeOwned>(path: &Path) -> Result<Option<T>, RecordError> {

@@ -19,15 +19,6 @@ fn layout() -> String {
     workspace().join("deploy/runner/launch/hosts-paper.toml").display().to_string()
 }
 
-/// Namespaces and per-host directories the run `pid` left (none once it ended, cleanly or not:
-/// a run that died is swept by the next, as here).
-fn leftovers_of(pid: u32) -> Vec<String> {
-    let mark = format!("rsm{pid}-");
-    let mut found: Vec<String> = std::fs::read_dir("/run/netns").into_iter().flatten().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&mark)).collect();
-    found.extend(std::fs::read_dir("/dev/shm").into_iter().flatten().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&mark)));
-    found
-}
-
 /// Sweeps the namespaces of a run this test killed (its Drop could not run).
 struct SweepOnDrop;
 impl Drop for SweepOnDrop {
@@ -72,7 +63,7 @@ fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
             assert!(text.contains(&format!("--domain {}-{host}", spread.prefix)) && text.contains("--qos bridged"), "{p} on {host}:\n{text}");
         }
     }
-    assert_eq!(leftovers_of(pid), Vec::<String>::new(), "the run removed its namespaces and host directories");
+    assert_eq!(hosts::netns::leftovers_of(pid), Vec::<String>::new(), "the run removed its namespaces and host directories");
 }
 
 #[test]

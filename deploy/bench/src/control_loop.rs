@@ -414,6 +414,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         prefix: Some(guard.prefix.clone()),
         cpu_latency: Default::default(),
         hosts: hosts.map(Path::to_path_buf),
+        faults: None,
         foxglove: None,
     };
     let result = hosts::run(&args);

@@ -4,6 +4,7 @@
 //! --hosts`) ([`run`]).
 
 pub mod bridge_config;
+pub mod faults;
 pub mod layout;
 pub mod netns;
 pub mod run;

@@ -252,11 +252,36 @@ impl SimulatedHosts {
     /// A prepared way to put a new process into `host`: see [`HostEntry`]. Creates
     /// /tmp/iceoryx2 (the mount point) if absent.
     pub fn entry(&self, host: &str) -> Result<HostEntry, NetnsError> {
-        let found = self.host(host).ok_or_else(|| NetnsError::UnknownHost {
+        HostEntry::prepare(self.find(host)?.1)
+    }
+
+    fn find(&self, host: &str) -> Result<(usize, &Host), NetnsError> {
+        self.hosts.iter().enumerate().find(|(_, h)| h.name == host).ok_or_else(|| NetnsError::UnknownHost {
             host: host.to_string(),
             known: self.hosts.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", "),
-        })?;
-        HostEntry::prepare(found)
+        })
+    }
+
+    /// Takes `host`'s link down or up: its veth end on the bridge, so nothing reaches the host or
+    /// leaves it while down (sockets stay open, as on a radio link that drops).
+    pub fn set_link(&self, host: &str, up: bool) -> Result<(), NetnsError> {
+        let (k, _) = self.find(host)?;
+        ip(&["-n", &self.switch_namespace], &[format!("link set {} {}", switch_port(k), if up { "up" } else { "down" })])
+    }
+
+    /// Every process in `host`'s network namespace.
+    pub fn pids(&self, host: &str) -> Result<Vec<i32>, NetnsError> {
+        use std::os::unix::fs::MetadataExt;
+        let path = netns_path(&self.find(host)?.1.namespace);
+        let target = std::fs::metadata(&path).map_err(io_error("stat", &path))?;
+        let proc_dir = Path::new("/proc");
+        let pids = entries(proc_dir)?
+            .into_iter()
+            .filter_map(|name| name.parse::<i32>().ok())
+            // A process that ended meanwhile has no namespace to compare.
+            .filter(|pid| std::fs::metadata(proc_dir.join(pid.to_string()).join("ns/net")).is_ok_and(|m| (m.dev(), m.ino()) == (target.dev(), target.ino())))
+            .collect();
+        Ok(pids)
     }
 
     /// Removes everything now (Drop does the same); reports the first failure.
@@ -508,6 +533,15 @@ fn entries(dir: &Path) -> Result<Vec<String>, NetnsError> {
     }
 }
 
+/// The namespaces and /dev/shm run directories of the runs of process `pid` that exist (none
+/// once its runs ended, cleanly or not: a run that died is swept by the next).
+pub fn leftovers_of(pid: u32) -> Vec<String> {
+    let mark = format!("{NAME_PREFIX}{pid}-");
+    let mut found: Vec<String> = entries(Path::new(NETNS_DIR)).unwrap_or_default().into_iter().filter(|n| n.starts_with(&mark)).collect();
+    found.extend(entries(Path::new(HOST_DIRS_ROOT)).unwrap_or_default().into_iter().filter(|n| n.starts_with(&mark)));
+    found
+}
+
 /// Removes namespaces (and /dev/shm run directories) left by runs whose process died (SIGKILL
 /// skips Drop): names `rsm<pid>-…` whose pid is not alive. A dead run's pid reused by a live
 /// process keeps its leftovers until that process ends. Tries everything; returns how many
@@ -749,6 +783,46 @@ mod tests {
             .expect("beta thread");
         let error = from_beta.expect_err("beta must not reach the root namespace's 127.0.0.1");
         assert_eq!(error.kind(), io::ErrorKind::ConnectionRefused, "{error}");
+        hosts.remove().expect("remove");
+    }
+
+    #[test]
+    fn a_link_taken_down_cuts_its_host_off_until_it_comes_back_and_pids_are_per_host() {
+        require_support();
+        let hosts = SimulatedHosts::create(&unique_tag("link"), &names(&["alpha", "beta"])).expect("create");
+        let a = hosts.address("alpha").expect("alpha");
+        let connect_from_beta = |hosts: &SimulatedHosts, port: u16| {
+            let target = SocketAddr::from((a, port));
+            in_namespace(hosts.namespace("beta").expect("beta"), move || TcpStream::connect_timeout(&target, Duration::from_millis(500)).map(|_| ())).join().expect("beta thread")
+        };
+        let listener = in_namespace(hosts.namespace("alpha").expect("alpha"), move || TcpListener::bind((a, 7402)).expect("bind in alpha")).join().expect("alpha thread");
+        assert!(connect_from_beta(&hosts, 7402).is_ok(), "up: beta reaches alpha");
+        hosts.set_link("alpha", false).expect("down");
+        let cut = connect_from_beta(&hosts, 7402).expect_err("down: beta must not reach alpha");
+        assert!(matches!(cut.kind(), io::ErrorKind::TimedOut | io::ErrorKind::HostUnreachable), "{cut}");
+        hosts.set_link("alpha", true).expect("up");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while connect_from_beta(&hosts, 7402).is_err() {
+            assert!(Instant::now() < deadline, "the link came back up but beta still cannot reach alpha");
+        }
+        drop(listener);
+        assert!(hosts.set_link("delta", false).unwrap_err().to_string().contains("\"delta\" is not one of the simulated hosts"));
+
+        // A process entered into beta is beta's, not alpha's, and not the root namespace's.
+        let mut child = Command::new("sleep");
+        child.arg("30");
+        let entry = hosts.entry("beta").expect("entry");
+        // SAFETY: enter() only makes raw syscalls (see HostEntry).
+        unsafe {
+            child.pre_exec(move || entry.enter());
+        }
+        let mut child = child.spawn().expect("sleep in beta");
+        let pid = child.id() as i32;
+        assert_eq!(hosts.pids("beta").expect("pids"), vec![pid]);
+        assert_eq!(hosts.pids("alpha").expect("pids"), Vec::<i32>::new());
+        let _ = child.kill();
+        let _ = child.wait();
+        assert_eq!(hosts.pids("beta").expect("pids"), Vec::<i32>::new());
         hosts.remove().expect("remove");
     }
 

@@ -5,6 +5,7 @@
 //!   namespace of its own ([`crate::netns`]), one `resmon host` per namespace; then the run's
 //!   outputs, as `resmon run` writes them.
 
+use crate::faults::{FaultAction, FaultDriver, FaultEvent, FaultScript, FaultScriptError, FAULT_EVENTS_FILE};
 use crate::layout::{find_tunnel, tunnel_process_name, HostLayout, LayoutError};
 use crate::netns::NetnsError;
 use reports::outputs::write_outputs;
@@ -13,6 +14,7 @@ use runner::run::{launch_vars, prepare_run_dir, resolve_bin_dir, robot_ids, run_
 use runner::{RunArgs, RunError};
 use supervisor::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
 use planner::Policy;
+use runtime::records::{data_path, BaseRecord, JsonlTail, WorldRecord};
 use runtime::shell::Mode;
 use std::collections::BTreeMap;
 use std::net::IpAddr;
@@ -32,6 +34,10 @@ pub enum HostsError {
     Netns(#[from] NetnsError),
     #[error("{0}")]
     Tunnel(String),
+    #[error("{0}")]
+    Faults(#[from] FaultScriptError),
+    #[error("fault script: cannot {action} on host {host}: {message}")]
+    FaultAction { action: &'static str, host: String, message: String },
 }
 
 impl From<supervisor::supervisor::SupervisorError> for HostsError {
@@ -212,6 +218,11 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     let ids = robot_ids(&scenario);
     let specs = layout.launch.expand(&launch_vars(&layout.launch, Path::new("scenario.toml"), Path::new("."), &prefix, args.mode, &args.policy)?, &ids)?;
     layout.assign(&specs, &ids)?;
+    let world_host = layout.hosts.iter().find(|h| h.processes.iter().any(|p| p == "world")).map(|h| h.name.clone());
+    let script = match &args.faults {
+        Some(path) => Some(FaultScript::load(path, &layout.host_names(), world_host.as_deref())?),
+        None => None,
+    };
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     find_tunnel(&layout.tunnel.command, &bin_dir).map_err(HostsError::Tunnel)?;
     // Each host runs `resmon host` from the binary directory (not this executable, which may be
@@ -240,32 +251,121 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
     if !args.quiet {
         println!("resmon run: {} robots, {} ticks, {} mode, {} simulated hosts ({}), outputs in {}", scenario.robot_count(), scenario.file.team.ticks, args.mode, layout.hosts.len(), address_args.join(", "), run_dir.display());
     }
+    let mut faults = match script {
+        Some(script) => Some(FaultPlay::new(script, &run_dir)?),
+        None => None,
+    };
+    let launcher = HostLauncher { resmon: &resmon, layout: &layout_path, prefix: &prefix, scenario: &scenario_path, run_dir: &run_dir, args, bin_dir: &bin_dir, addresses: &address_args, logs: &logs };
     let mut hosts = Vec::new();
     for name in layout.host_names() {
-        let entry = simulated.entry(&name)?;
-        let log = std::fs::OpenOptions::new().create(true).append(true).open(logs.join(format!("host-{name}.log"))).map_err(|source| RunError::Io { what: format!("cannot open the log of host {name}"), source })?;
-        let mut command = Command::new(&resmon);
+        match launcher.start(&simulated, &name) {
+            Ok(h) => hosts.push(h),
+            Err(e) => {
+                stop_hosts(&mut hosts, Duration::from_secs(5));
+                return Err(e);
+            }
+        }
+    }
+
+    let mut progress = Progress::new(&run_dir, scenario.file.team.ticks, !args.quiet);
+    // After the world's host is done, the others get this long to finish their share.
+    let grace = layout.tunnel.linger() + Duration::from_secs(15);
+    let mut others_deadline: Option<Instant> = None;
+    let mut fault_error = None;
+    loop {
+        progress.update();
+        reap_exited(&mut hosts);
+        if let Some(play) = faults.as_mut() {
+            if let Err(e) = play.step(&simulated, &launcher, &mut hosts) {
+                fault_error = Some(e);
+            }
+        }
+        if hosts.iter().all(|h| h.exit.is_some()) {
+            break;
+        }
+        // A host killed by the fault script is down, not failed, until it is started again.
+        let down = faults.as_ref().filter(|f| f.driver.host_down()).map(|f| f.driver.host().to_string());
+        let failed = fault_error.is_some() || hosts.iter().any(|h| Some(&h.name) != down.as_ref() && h.exit.is_some_and(|e| !e.success()));
+        let world_done = hosts.iter().any(|h| Some(&h.name) == world_host.as_ref() && h.exit.is_some());
+        if world_done && others_deadline.is_none() {
+            others_deadline = Some(Instant::now() + grace);
+        }
+        if signal_received() || failed || others_deadline.is_some_and(|d| Instant::now() >= d) {
+            stop_hosts(&mut hosts, grace);
+            break;
+        }
+        std::thread::sleep(if faults.is_some() { FAULT_POLL } else { Duration::from_millis(50) });
+    }
+    progress.update();
+    progress.finish();
+    simulated.remove()?;
+    if signal_received() {
+        return Err(RunError::Interrupted.into());
+    }
+    if let Some(e) = fault_error {
+        return Err(e);
+    }
+    if let Some(play) = faults.filter(|f| !f.driver.finished()) {
+        return Err(RunError::Failed(format!("the fault script on host {} did not run to its end (the run ended first)", play.driver.host())).into());
+    }
+    let failed: Vec<String> = hosts
+        .iter()
+        .filter(|h| !h.exit.is_some_and(|e| e.success()))
+        .map(|h| format!("host {} ({}; see {})", h.name, h.exit.map(|e| e.to_string()).unwrap_or_else(|| "stopped".into()), logs.join(format!("host-{}.log", h.name)).display()))
+        .collect();
+    if !failed.is_empty() {
+        return Err(RunError::Failed(failed.join(", ")).into());
+    }
+    let summary = write_outputs(&run_dir, &scenario).map_err(RunError::Outputs)?;
+    Ok((summary, run_dir))
+}
+
+/// How often a run with a fault script looks at its records and acts: the figures of
+/// `resmon chaos --hosts` are this coarse.
+const FAULT_POLL: Duration = Duration::from_millis(10);
+
+/// What starts one simulated host's `resmon host`.
+struct HostLauncher<'a> {
+    resmon: &'a Path,
+    layout: &'a Path,
+    prefix: &'a str,
+    scenario: &'a Path,
+    run_dir: &'a Path,
+    args: &'a RunArgs,
+    bin_dir: &'a Path,
+    addresses: &'a [String],
+    logs: &'a Path,
+}
+
+impl HostLauncher<'_> {
+    /// Starts `resmon host NAME` inside the host's namespace, its output appended to
+    /// `logs/host-NAME.log`; it dies with this process.
+    fn start(&self, simulated: &crate::netns::SimulatedHosts, name: &str) -> Result<HostProcess, HostsError> {
+        let entry = simulated.entry(name)?;
+        let log_path = self.logs.join(format!("host-{name}.log"));
+        let log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|source| RunError::Io { what: format!("cannot open the log of host {name}"), source })?;
+        let mut command = Command::new(self.resmon);
         command
             .arg("host")
-            .arg(&name)
+            .arg(name)
             .arg("--layout")
-            .arg(&layout_path)
+            .arg(self.layout)
             .arg("--prefix")
-            .arg(&prefix)
+            .arg(self.prefix)
             .arg("--scenario")
-            .arg(&scenario_path)
+            .arg(self.scenario)
             .arg("--run-dir")
-            .arg(&run_dir)
+            .arg(self.run_dir)
             .arg("--mode")
-            .arg(args.mode.to_string())
+            .arg(self.args.mode.to_string())
             .arg("--policy")
-            .arg(args.policy.to_string())
+            .arg(self.args.policy.to_string())
             .arg("--bin-dir")
-            .arg(&bin_dir)
+            .arg(self.bin_dir)
             .stdin(Stdio::null())
             .stdout(log.try_clone().map_err(|source| RunError::Io { what: "cannot share a log file".into(), source })?)
             .stderr(log);
-        for a in &address_args {
+        for a in self.addresses {
             command.arg("--address").arg(a);
         }
         let parent = std::process::id();
@@ -279,53 +379,85 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
                 entry.enter()
             });
         }
-        match command.spawn() {
-            Ok(child) => hosts.push(HostProcess { name, child, exit: None }),
-            Err(source) => {
-                stop_hosts(&mut hosts, Duration::from_secs(5));
-                return Err(RunError::Io { what: format!("cannot start host {name} in its namespace"), source }.into());
-            }
+        let child = command.spawn().map_err(|source| RunError::Io { what: format!("cannot start host {name} in its namespace"), source })?;
+        Ok(HostProcess { name: name.to_string(), child, exit: None })
+    }
+}
+
+/// A fault script being played: the driver, the records it follows, and the events file.
+struct FaultPlay {
+    driver: FaultDriver,
+    started: Instant,
+    world: JsonlTail,
+    base: JsonlTail,
+    events: std::fs::File,
+}
+
+impl FaultPlay {
+    fn new(script: FaultScript, run_dir: &Path) -> Result<Self, HostsError> {
+        let path = data_path(run_dir, FAULT_EVENTS_FILE);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|source| RunError::Io { what: format!("cannot create {}", dir.display()), source })?;
+        }
+        let events = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|source| RunError::Io { what: format!("cannot open {}", path.display()), source })?;
+        Ok(Self { driver: FaultDriver::new(script), started: Instant::now(), world: JsonlTail::new(data_path(run_dir, "world.jsonl")), base: JsonlTail::new(data_path(run_dir, "base.jsonl")), events })
+    }
+
+    fn note(&mut self, event: FaultEvent) {
+        use std::io::Write;
+        // The events are the run's figures, not its outcome: a failed write is logged only.
+        if let Err(e) = serde_json::to_string(&event).map_err(std::io::Error::other).and_then(|line| writeln!(self.events, "{line}")) {
+            tracing::warn!("cannot write {FAULT_EVENTS_FILE}: {e}");
         }
     }
 
-    let world_host = layout.hosts.iter().find(|h| h.processes.iter().any(|p| p == "world")).map(|h| h.name.clone());
-    let mut progress = Progress::new(&run_dir, scenario.file.team.ticks, !args.quiet);
-    // After the world's host is done, the others get this long to finish their share.
-    let grace = layout.tunnel.linger() + Duration::from_secs(15);
-    let mut others_deadline: Option<Instant> = None;
-    loop {
-        progress.update();
-        reap_exited(&mut hosts);
-        if hosts.iter().all(|h| h.exit.is_some()) {
-            break;
-        }
-        let failed = hosts.iter().any(|h| h.exit.is_some_and(|e| !e.success()));
-        let world_done = hosts.iter().any(|h| Some(&h.name) == world_host.as_ref() && h.exit.is_some());
-        if world_done && others_deadline.is_none() {
-            others_deadline = Some(Instant::now() + grace);
-        }
-        if signal_received() || failed || others_deadline.is_some_and(|d| Instant::now() >= d) {
-            stop_hosts(&mut hosts, grace);
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
+    fn ms(&self, at: Instant) -> f64 {
+        at.duration_since(self.started).as_secs_f64() * 1e3
     }
-    progress.update();
-    progress.finish();
-    simulated.remove()?;
-    if signal_received() {
-        return Err(RunError::Interrupted.into());
+
+    /// Notes the new world ticks and team changes, then carries out the actions due.
+    fn step(&mut self, simulated: &crate::netns::SimulatedHosts, launcher: &HostLauncher, hosts: &mut [HostProcess]) -> Result<(), HostsError> {
+        let now = Instant::now();
+        for w in self.world.read_new::<WorldRecord>() {
+            self.driver.see_tick(w.tick, now);
+            self.note(FaultEvent::Tick { ms: self.ms(now), tick: w.tick });
+        }
+        for r in self.base.read_new::<BaseRecord>() {
+            if let BaseRecord::TeamChanged { tick, lost, rejoined, .. } = r {
+                self.note(FaultEvent::TeamChanged { ms: self.ms(now), tick, lost, rejoined });
+            }
+        }
+        while let Some(action) = self.driver.poll(Instant::now()) {
+            let host = self.driver.host().to_string();
+            let failed = |message: String| HostsError::FaultAction { action: action.name(), host: host.clone(), message };
+            match action {
+                FaultAction::LinkDown | FaultAction::LinkUp => simulated.set_link(&host, action == FaultAction::LinkUp).map_err(|e| failed(e.to_string()))?,
+                FaultAction::KillTunnel => {
+                    let tunnels: Vec<i32> = simulated.pids(&host)?.into_iter().filter(|&pid| supervisor::procs::process_name(pid).as_deref() == Some(crate::layout::TUNNEL_BINARY)).collect();
+                    if tunnels.is_empty() {
+                        return Err(failed("no tunnel runs there".into()));
+                    }
+                    for pid in tunnels {
+                        supervisor::procs::send_signal(pid, libc::SIGKILL);
+                    }
+                }
+                FaultAction::KillHost => {
+                    // Everything at once, as when the machine loses power.
+                    for pid in simulated.pids(&host)? {
+                        supervisor::procs::send_signal(pid, libc::SIGKILL);
+                    }
+                }
+                FaultAction::StartHost => {
+                    let slot = hosts.iter_mut().find(|h| h.name == host).ok_or_else(|| failed("not one of the run's hosts".into()))?;
+                    // The killed `resmon host` is reaped before its successor starts.
+                    slot.exit = slot.exit.or_else(|| slot.child.wait().ok());
+                    *slot = launcher.start(simulated, &host)?;
+                }
+            }
+            self.note(FaultEvent::Injected { ms: self.ms(Instant::now()), action, host });
+        }
+        Ok(())
     }
-    let failed: Vec<String> = hosts
-        .iter()
-        .filter(|h| !h.exit.is_some_and(|e| e.success()))
-        .map(|h| format!("host {} ({}; see {})", h.name, h.exit.map(|e| e.to_string()).unwrap_or_else(|| "stopped".into()), logs.join(format!("host-{}.log", h.name)).display()))
-        .collect();
-    if !failed.is_empty() {
-        return Err(RunError::Failed(failed.join(", ")).into());
-    }
-    let summary = write_outputs(&run_dir, &scenario).map_err(RunError::Outputs)?;
-    Ok((summary, run_dir))
 }
 
 /// Notes the exit of every host that has ended.

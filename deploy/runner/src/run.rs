@@ -5,11 +5,11 @@ use reports::outputs::write_outputs;
 use reports::Summary;
 use supervisor::launch::LaunchFile;
 use supervisor::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
-use runtime::records::{data_path, read_jsonl, BaseRecord, WORLD_PROCESS};
+use runtime::records::{data_path, read_jsonl, BaseRecord, JsonlTail, WORLD_PROCESS};
 use planner::Policy;
 use runtime::shell::Mode;
 use std::collections::BTreeMap;
-use std::io::{BufRead, IsTerminal, Write};
+use std::io::{IsTerminal, Write};
 use std::net::{SocketAddr, TcpListener};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -51,6 +51,11 @@ pub struct RunArgs {
     /// and iceoryx2's zenoh link tunnel; needs root and iproute2.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "launch")]
     pub hosts: Option<PathBuf>,
+    /// With --hosts: a fault script (JSON) to play on one simulated host: its link down and up,
+    /// its tunnel or all its processes killed (`resmon chaos --hosts` writes these; see
+    /// docs/recovery.md). What was done and seen goes to RUN_DIR/data/faults.jsonl.
+    #[arg(long, value_name = "SCRIPT", requires = "hosts")]
+    pub faults: Option<PathBuf>,
     /// Serve the team's 3D scene live to Foxglove or Lichtblick (WebSocket protocol, from the
     /// recorder) on this address; open `ws://ADDR:PORT` with RUN_DIR/resmon-layout.json.
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = recorder::live::DEFAULT_ADDR, conflicts_with = "hosts")]
@@ -261,7 +266,7 @@ pub struct Progress {
     ticks: u64,
     show: bool,
     tty: bool,
-    world_offset: u64,
+    world: JsonlTail,
     ticks_seen: u64,
     faults_seen: usize,
     last_print: Instant,
@@ -271,7 +276,7 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(run_dir: &Path, ticks: u64, show: bool) -> Self {
-        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world_offset: 0, ticks_seen: 0, faults_seen: 0, last_print: Instant::now(), ticks_printed: 0 }
+        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world: JsonlTail::new(data_path(run_dir, "world.jsonl")), ticks_seen: 0, faults_seen: 0, last_print: Instant::now(), ticks_printed: 0 }
     }
 
     pub fn update(&mut self) {
@@ -279,21 +284,8 @@ impl Progress {
             return;
         }
         self.last_print = Instant::now();
-        if let Ok(mut f) = std::fs::File::open(data_path(&self.run_dir, "world.jsonl")) {
-            use std::io::Seek;
-            if f.seek(std::io::SeekFrom::Start(self.world_offset)).is_ok() {
-                let mut reader = std::io::BufReader::new(f);
-                let mut line = String::new();
-                while let Ok(n) = reader.read_line(&mut line) {
-                    if n == 0 || !line.ends_with('\n') {
-                        break;
-                    }
-                    self.world_offset += n as u64;
-                    self.ticks_seen += 1;
-                    line.clear();
-                }
-            }
-        }
+        // Counted, not parsed: only the number of world records matters here.
+        self.ticks_seen += self.world.read_new::<serde::de::IgnoredAny>().len() as u64;
         if let Ok(records) = read_jsonl::<BaseRecord>(&data_path(&self.run_dir, "base.jsonl")) {
             let faults: Vec<&BaseRecord> = records.iter().filter(|r| matches!(r, BaseRecord::Fault { .. })).collect();
             for r in &faults[self.faults_seen.min(faults.len())..] {

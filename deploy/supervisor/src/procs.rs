@@ -21,6 +21,20 @@ pub fn pids_with_args(args: &[&str]) -> Vec<i32> {
     pids
 }
 
+/// Pids of the live processes whose command line contains `text` anywhere (in one argument).
+pub fn pids_mentioning(text: &str) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    let needle = text.as_bytes();
+    let mut pids: Vec<i32> = entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
+        .filter(|pid| std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|raw| raw.split(|b| *b == 0).any(|arg| arg.windows(needle.len().max(1)).any(|w| w == needle))))
+        .filter(|&pid| pid_alive(pid))
+        .collect();
+    pids.sort();
+    pids
+}
+
 /// Whether a process exists and is not a zombie.
 pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: signal 0 only checks for existence.
@@ -29,6 +43,12 @@ pub fn pid_alive(pid: i32) -> bool {
         && !std::fs::read_to_string(format!("/proc/{pid}/stat"))
             .map(|s| s.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z')))
             .unwrap_or(true)
+}
+
+/// The name of a process's executable (`/proc/PID/comm`, at most 15 bytes), `None` once it
+/// ended.
+pub fn process_name(pid: i32) -> Option<String> {
+    std::fs::read_to_string(format!("/proc/{pid}/comm")).ok().map(|s| s.trim_end_matches('\n').to_string())
 }
 
 /// Sends `signal` to a process.
@@ -54,8 +74,12 @@ mod tests {
         }
         assert_eq!(pids_with_args(&["30.123"]), vec![pid]);
         assert!(pids_with_args(&["30.123", "--robot 9"]).is_empty());
+        assert_eq!(pids_mentioning("0.12"), vec![pid], "part of an argument");
+        assert!(pids_mentioning("30.1234").is_empty());
+        assert_eq!(process_name(pid).as_deref(), Some("sleep"));
         assert!(send_signal(pid, libc::SIGKILL));
         child.wait().unwrap();
         assert!(!pid_alive(pid));
+        assert_eq!(process_name(pid), None, "reaped: no such process");
     }
 }
