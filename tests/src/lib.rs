@@ -83,3 +83,23 @@ pub fn wait_for_ticks(out: &Path, ticks: usize, timeout: Duration) -> bool {
 pub fn world_ticks_so_far(out: &Path) -> usize {
     std::fs::read_to_string(out.join("data/world.jsonl")).map_or(0, |t| t.lines().count())
 }
+
+/// `resmon chaos` arguments as its command line would give them (its defaults, then `args`),
+/// writing to `out` and starting the binaries of this build.
+pub fn chaos_args(out: &Path, args: &[&str]) -> chaos::ChaosArgs {
+    use clap::{Args, FromArgMatches};
+    let (out, bin) = (out.display().to_string(), bin_dir().display().to_string());
+    let argv = ["chaos", "--out", &out, "--bin-dir", &bin].into_iter().chain(args.iter().copied());
+    let matches = chaos::ChaosArgs::augment_args(clap::Command::new("chaos")).try_get_matches_from(argv).expect("valid chaos arguments");
+    chaos::ChaosArgs::from_arg_matches(&matches).expect("chaos arguments")
+}
+
+/// Sweeps the simulated hosts' namespaces of runs that died (their Drop could not run) when a
+/// test ends, passing or not.
+pub struct SweepNamespacesOnDrop;
+
+impl Drop for SweepNamespacesOnDrop {
+    fn drop(&mut self) {
+        let _ = hosts::netns::sweep_stale();
+    }
+}

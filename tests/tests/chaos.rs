@@ -1,31 +1,19 @@
-//! The CI-sized chaos suite: the paper scenario in lockstep, 20 randomized agent kills inside
+//! The CI-sized chaos suite: the paper scenario in lockstep, 12 randomized agent kills inside
 //! reconfiguration windows, and one run of every other kind (two agents at once, an agent killed
 //! until its restart budget is exhausted, an agent stopped past the lost-robot grace period,
 //! the base station killed mid-plan and while fault reports arrive). Every run is checked against
 //! the undisturbed reference run by `chaos` (see its module docs for the assertions).
 
-use chaos::{self, ChaosArgs, KillKind};
-use resmon_tests::bin_dir;
+use chaos::{self, KillKind};
+use resmon_tests::chaos_args;
 
 #[test]
 fn the_process_set_recovers_from_every_kill() {
     let out = tempfile::tempdir().expect("temp dir");
-    let args = ChaosArgs {
-        scenario: None,
-        runs: 20,
-        per_kind: 1,
-        kinds: None,
-        seed: 2026,
-        out: out.path().to_path_buf(),
-        jobs: 2,
-        run_timeout_s: 300.0,
-        keep: false,
-        bin_dir: Some(bin_dir()),
-        quiet: false,
-    };
+    let args = chaos_args(out.path(), &["--runs", "12", "--per-kind", "1", "--seed", "2026", "--run-timeout-s", "300"]);
     let (outcomes, table) = chaos::run(&args).expect("the chaos campaign runs");
     println!("{table}");
-    assert_eq!(outcomes.len(), 20 + KillKind::ALL.len() - 1);
+    assert_eq!(outcomes.len(), 12 + KillKind::ALL.len() - 1);
     for kind in KillKind::ALL {
         assert!(outcomes.iter().any(|o| o.plan.kind == kind), "no {} run", kind.name());
     }

@@ -6,7 +6,7 @@
 mod common;
 
 use runner::files::RunChild;
-use resmon_tests::{binary, unique_prefix, ResmonRun};
+use resmon_tests::{binary, unique_prefix, ResmonRun, SweepNamespacesOnDrop};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -19,17 +19,9 @@ fn layout() -> String {
     workspace().join("deploy/runner/launch/hosts-paper.toml").display().to_string()
 }
 
-/// Sweeps the namespaces of a run this test killed (its Drop could not run).
-struct SweepOnDrop;
-impl Drop for SweepOnDrop {
-    fn drop(&mut self) {
-        let _ = hosts::netns::sweep_stale();
-    }
-}
-
 #[test]
 fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
-    let _sweep = SweepOnDrop;
+    let _sweep = SweepNamespacesOnDrop;
     let dir = tempfile::tempdir().unwrap();
     let (single, hosts) = (dir.path().join("single"), dir.path().join("hosts"));
     let layout = layout();

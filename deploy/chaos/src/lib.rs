@@ -42,6 +42,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use team_model::Scenario;
 
+pub mod hosts;
+pub use hosts::{HostFaultKind, HostOutcome};
+
 /// Lockstep deadlines a base-station kill may cost the run: the world's wait for the graph while
 /// a slow restart is under way, and one more for the restarted station. (A station that stayed a
 /// tick behind the world, as one did that dropped statuses of the next tick, missed one every
@@ -102,9 +105,10 @@ impl KillKind {
 pub struct ChaosArgs {
     /// Scenario file (TOML); the embedded paper scenario when omitted.
     pub scenario: Option<PathBuf>,
-    /// Runs of the `agent` kind (a random agent killed at a random tick of a reconfiguration).
-    #[arg(long, default_value_t = 50)]
-    pub runs: usize,
+    /// Runs of the `agent` kind (a random agent killed at a random tick of a reconfiguration;
+    /// default 50); with --hosts, runs of each host fault kind (default 5).
+    #[arg(long)]
+    pub runs: Option<usize>,
     /// Runs of each other selected kind.
     #[arg(long, default_value_t = 2)]
     pub per_kind: usize,
@@ -132,6 +136,17 @@ pub struct ChaosArgs {
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Link and host faults instead of process kills: every run spread over the simulated hosts
+    /// of this layout (see deploy/runner/launch/hosts-chaos.toml); writes OUT/chaos_hosts.csv.
+    #[arg(long, value_name = "LAYOUT")]
+    pub hosts: Option<PathBuf>,
+    /// With --hosts: the fault kinds to run, comma-separated (default: all).
+    #[arg(long, value_enum, value_delimiter = ',', requires = "hosts")]
+    pub host_kinds: Option<Vec<HostFaultKind>>,
+    /// Keep this many cores busy (spinning threads at normal priority) for the whole campaign:
+    /// recovery on a machine whose other work does not stop.
+    #[arg(long, default_value_t = 0)]
+    pub load: usize,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -280,11 +295,68 @@ struct Setup {
     timeout: Duration,
     /// The base station's lost-robot grace period: a restarted agent must be back before it.
     lost_grace: Duration,
+    /// An agent's restart budget.
+    budget: u32,
 }
 
-/// Runs a whole campaign: the reference, then every plan (`jobs` at a time). Returns the
-/// outcomes in plan order and the table to print; writes `OUT/chaos.csv`.
-pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
+/// What a campaign gave: the table to print and whether every run passed.
+pub struct Campaign {
+    pub table: String,
+    pub passed: bool,
+}
+
+/// Runs a campaign: the process kills ([`run`]) or, with `--hosts`, the link and host faults
+/// ([`hosts`]); `--load` keeps cores busy meanwhile.
+pub fn run_campaign(args: &ChaosArgs) -> Result<Campaign, ChaosError> {
+    let _load = Load::start(args.load);
+    match &args.hosts {
+        None => run(args).map(|(outcomes, table)| Campaign { passed: outcomes.iter().all(RunOutcome::passed), table }),
+        Some(layout) => {
+            let (setup, out) = prepare(args)?;
+            if !args.quiet {
+                eprintln!("chaos: reference run (undisturbed, one host)");
+            }
+            let reference = reference_run(&setup, &out.join("reference"))?;
+            let (outcomes, table) = hosts::run_hosts(args, layout, &out, &setup, &reference)?;
+            Ok(Campaign { passed: outcomes.iter().all(HostOutcome::passed), table })
+        }
+    }
+}
+
+/// Spinning threads that keep `n` cores busy until dropped.
+struct Load {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Load {
+    fn start(n: usize) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..n)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        std::hint::spin_loop();
+                    }
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The checked arguments, the scenario written to OUT/scenario.toml, the binaries.
+fn prepare(args: &ChaosArgs) -> Result<(Setup, PathBuf), ChaosError> {
     if args.jobs == 0 {
         return Err(ChaosError::Argument("--jobs must be at least 1".into()));
     }
@@ -300,8 +372,41 @@ pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
     let launch = supervisor::launch::LaunchFile::from_toml_str(runner::DEFAULT_LAUNCH_TOML).map_err(|e| ChaosError::Argument(e.to_string()))?;
     let budget = launch.processes.iter().find(|p| p.name.starts_with("agent")).map(|p| p.max_restarts).unwrap_or(3);
     let lost_grace = launch.supervisor.robot_lost_grace().ok().flatten().unwrap_or(Duration::from_secs(3));
-    let setup = Setup { resmon: bin_dir.join("resmon"), scenario, scenario_path, timeout: Duration::from_secs_f64(args.run_timeout_s), lost_grace };
+    Ok((Setup { resmon: bin_dir.join("resmon"), scenario, scenario_path, timeout: Duration::from_secs_f64(args.run_timeout_s), lost_grace, budget }, out))
+}
 
+/// Runs `work` on every plan, `jobs` at a time; `done(k, total, outcome)` as each finishes.
+fn run_parallel<P: Send, O: Send>(plans: Vec<P>, jobs: usize, work: impl Fn(P) -> O + Sync, mut done: impl FnMut(usize, usize, &O)) -> Vec<O> {
+    let total = plans.len();
+    let (work_tx, work_rx) = crossbeam::channel::unbounded::<P>();
+    for p in plans {
+        let _ = work_tx.send(p);
+    }
+    drop(work_tx);
+    let (done_tx, done_rx) = crossbeam::channel::unbounded::<O>();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(total.max(1)) {
+            let (work_rx, done_tx, work) = (work_rx.clone(), done_tx.clone(), &work);
+            scope.spawn(move || {
+                for plan in work_rx {
+                    let _ = done_tx.send(work(plan));
+                }
+            });
+        }
+        drop(done_tx);
+        let mut outcomes = Vec::with_capacity(total);
+        for o in done_rx.iter() {
+            done(outcomes.len() + 1, total, &o);
+            outcomes.push(o);
+        }
+        outcomes
+    })
+}
+
+/// Runs a campaign of process kills: the reference, then every plan (`jobs` at a time). Returns
+/// the outcomes in plan order and the table to print; writes `OUT/chaos.csv`.
+pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
+    let (setup, out) = prepare(args)?;
     let progress = |line: String| {
         if !args.quiet {
             eprintln!("{line}");
@@ -310,30 +415,17 @@ pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
     progress("chaos: reference run (undisturbed)".into());
     let reference = reference_run(&setup, &out.join("reference"))?;
     let kinds = args.kinds.clone().unwrap_or_else(|| KillKind::ALL.to_vec());
-    let plans = plan_runs(&reference, setup.scenario.robot_count(), &kinds, args.runs, args.per_kind, args.seed, budget, lost_grace)?;
-    let total = plans.len();
-    let (work_tx, work_rx) = crossbeam::channel::unbounded::<KillPlan>();
-    for p in plans {
-        let _ = work_tx.send(p);
-    }
-    drop(work_tx);
-    let (done_tx, done_rx) = crossbeam::channel::unbounded::<RunOutcome>();
-    let mut outcomes = std::thread::scope(|scope| {
-        for _ in 0..args.jobs.min(total.max(1)) {
-            let (work_rx, done_tx, setup, reference, out) = (work_rx.clone(), done_tx.clone(), &setup, &reference, &out);
-            scope.spawn(move || {
-                for plan in work_rx {
-                    let dir = out.join(format!("run-{:03}", plan.id));
-                    let _ = done_tx.send(execute(setup, reference, plan, &dir));
-                }
-            });
-        }
-        drop(done_tx);
-        let mut outcomes = Vec::with_capacity(total);
-        for o in done_rx.iter() {
+    let plans = plan_runs(&reference, setup.scenario.robot_count(), &kinds, args.runs.unwrap_or(50), args.per_kind, args.seed, setup.budget, setup.lost_grace)?;
+    let mut outcomes = run_parallel(
+        plans,
+        args.jobs,
+        |plan| {
+            let dir = out.join(format!("run-{:03}", plan.id));
+            execute(&setup, &reference, plan, &dir)
+        },
+        |done, total, o: &RunOutcome| {
             progress(format!(
-                "chaos: {}/{total} run {} {} {} at {}: {}",
-                outcomes.len() + 1,
+                "chaos: {done}/{total} run {} {} {} at {}: {}",
                 o.plan.id,
                 o.plan.kind.name(),
                 o.plan.describe_targets(),
@@ -343,10 +435,8 @@ pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
             if o.passed() && !args.keep {
                 let _ = std::fs::remove_dir_all(&o.dir);
             }
-            outcomes.push(o);
-        }
-        outcomes
-    });
+        },
+    );
     outcomes.sort_by_key(|o| o.plan.id);
     std::fs::write(out.join("chaos.csv"), outcomes_csv(&outcomes)).map_err(io("cannot write chaos.csv"))?;
     let table = outcomes_table(&outcomes, &out);
@@ -661,21 +751,11 @@ fn leftovers(prefix: &str) -> Vec<String> {
     out
 }
 
-/// Every check of a finished run against the reference.
-fn check_outcome(s: &Scenario, reference: &Reference, o: &RunOutcome, lost_grace: Duration) -> Vec<String> {
+/// Every fault of the reference accepted and decided exactly once, and no other; only a robot
+/// that was lost (1-based, in `ever_lost`) may miss its own.
+fn faults_once(reference: &Reference, entries: &[JournalEntry], ever_lost: &BTreeSet<usize>) -> Vec<String> {
     let mut failures = Vec::new();
-    let summary = match read_summary(&o.dir) {
-        Ok(x) => x,
-        Err(e) => return vec![e],
-    };
-    let entries = match read_journal(&data_path(&o.dir, "base.journal")) {
-        Ok(e) => e,
-        Err(e) => return vec![format!("journal: {e}")],
-    };
-    let ever_lost: BTreeSet<usize> = summary.team_changes.iter().flat_map(|c| c.lost.iter().copied()).collect();
-
-    // Faults: exactly once each; only a robot that was lost may miss its own.
-    for (what, counts) in [("accepted", accepted_faults(&entries)), ("decided", decided_faults(&entries))] {
+    for (what, counts) in [("accepted", accepted_faults(entries)), ("decided", decided_faults(entries))] {
         for (&(r, k), &n) in &counts {
             if n != 1 {
                 failures.push(format!("fault of robot {} sensor {} {what} {n} times", r + 1, k + 1));
@@ -690,6 +770,23 @@ fn check_outcome(s: &Scenario, reference: &Reference, o: &RunOutcome, lost_grace
             }
         }
     }
+    failures
+}
+
+/// Every check of a finished run against the reference.
+fn check_outcome(s: &Scenario, reference: &Reference, o: &RunOutcome, lost_grace: Duration) -> Vec<String> {
+    let mut failures = Vec::new();
+    let summary = match read_summary(&o.dir) {
+        Ok(x) => x,
+        Err(e) => return vec![e],
+    };
+    let entries = match read_journal(&data_path(&o.dir, "base.journal")) {
+        Ok(e) => e,
+        Err(e) => return vec![format!("journal: {e}")],
+    };
+    let ever_lost: BTreeSet<usize> = summary.team_changes.iter().flat_map(|c| c.lost.iter().copied()).collect();
+
+    failures.extend(faults_once(reference, &entries, &ever_lost));
 
     // The final state.
     if o.plan.kind.loses_a_robot() {
@@ -870,7 +967,7 @@ pub fn back_in_loop_line(outcomes: &[RunOutcome]) -> String {
 mod tests {
     use super::*;
 
-    fn reference() -> Reference {
+    pub(crate) fn reference() -> Reference {
         let s = team_model::embedded::load_scenario(None).unwrap();
         let summary = Summary {
             ticks: s.file.team.ticks,

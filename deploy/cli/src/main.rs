@@ -59,9 +59,7 @@ fn main() -> ExitCode {
         Command::Host(args) => hosts::run::run_host(args).map_err(Into::into),
         Command::Study(cmd) => cmd_study::run(cmd).map_err(Into::into),
         Command::Bench(cmd) => bench::run(cmd).map_err(Into::into),
-        Command::Chaos(args) => chaos::run(args).map_err(Into::into).and_then(|(outcomes, table)| {
-            if outcomes.iter().all(|o| o.passed()) { Ok(table) } else { Err(format!("{table}some chaos runs failed").into()) }
-        }),
+        Command::Chaos(args) => chaos::run_campaign(args).map_err(Into::into).and_then(|c| if c.passed { Ok(c.table) } else { Err(format!("{}some chaos runs failed", c.table).into()) }),
         Command::Journal(args) => cmd_journal::run(args).map_err(Into::into),
         Command::Replay(args) => reports::replay::run(args).map_err(Into::into),
         Command::Layout(args) => cmd_layout::run(args).map_err(Into::into),
