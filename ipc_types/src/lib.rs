@@ -24,7 +24,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 
 pub use messages::{
     AgentStatus, BaseDecision, DecisionKind, DesiredGraph, FaultAck, FaultReport, InvalidEnumValue, Phase, RecorderProgress, RobotReadings,
-    SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WORLD_TICK_FLAGS, WORLD_TICK_GRAPH_SEEN, WorldTick, WorldTruth, graph_covers_tick,
+    SharedMeasurement, VelocityCommand, Verdict, WORLD_TICK_FINAL, WORLD_TICK_FLAGS, WORLD_TICK_GRAPH_SEEN, WorldTick, WorldTruth, graph_covers_tick, newest_decided,
 };
 pub use services::{
     Channel, ConfigError, DECISION_HISTORY, EventQos, FAULT_REPORT_HISTORY, MAX_RUN_PREFIX_LEN, Message, PerSenderMessage, PrefixError, PubSubQos,

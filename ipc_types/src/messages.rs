@@ -451,6 +451,16 @@ pub fn graph_covers_tick(decided: Option<u64>, t: u64) -> bool {
     }
 }
 
+/// The decided tick of the newer of a graph held (`current`) and one received: a start-up graph
+/// (`u64::MAX`) is older than any decided one, so a late or repeated older graph (across hosts,
+/// as a bridge reconnects) never takes back a newer one.
+pub fn newest_decided(current: Option<u64>, incoming: u64) -> u64 {
+    match current {
+        Some(c) if c != u64::MAX && (incoming == u64::MAX || incoming < c) => c,
+        _ => incoming,
+    }
+}
+
 impl DesiredGraph {
     /// Epoch 0, no robots, no edges, Monitoring, no verdict.
     pub const fn zeroed() -> Self {

@@ -754,6 +754,17 @@ fn the_graph_of_the_previous_tick_covers_a_tick() {
 }
 
 #[test]
+fn an_older_graph_never_takes_back_a_newer_one() {
+    assert_eq!(newest_decided(None, u64::MAX), u64::MAX);
+    assert_eq!(newest_decided(None, 7), 7);
+    assert_eq!(newest_decided(Some(u64::MAX), 0), 0, "any decided graph is newer than the start-up one");
+    assert_eq!(newest_decided(Some(7), u64::MAX), 7, "a start-up graph sent again by a restarted base station");
+    assert_eq!(newest_decided(Some(7), 5), 7, "a late older graph");
+    assert_eq!(newest_decided(Some(7), 7), 7);
+    assert_eq!(newest_decided(Some(7), 9), 9);
+}
+
+#[test]
 fn verdicts_have_one_spelling() {
     for v in Verdict::ALL {
         assert_eq!(Verdict::from_name(v.name()), Some(v));

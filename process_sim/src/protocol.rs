@@ -9,7 +9,7 @@ use crate::recorder_gate::RecorderGate;
 use crate::world::{Readings, World, WorldError};
 use runtime::records::{LatencySummary, ProcessStats, WorldRecord, WORLD_PROCESS};
 use runtime::shell::Mode;
-use ipc_types::{AgentStatus, DesiredGraph, InvalidMessage, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, MAX_ROBOTS, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
+use ipc_types::{AgentStatus, DesiredGraph, InvalidMessage, RecorderProgress, VelocityCommand, WorldTick, WorldTruth, MAX_ROBOTS, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick, newest_decided};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use team_model::graph::{all_robots, bits};
@@ -142,9 +142,13 @@ impl WorldProtocol {
         }
     }
 
+    /// The newest graph's alive robots and decided tick; an older one changes nothing.
     pub fn handle_desired_graph(&mut self, g: &DesiredGraph) {
-        self.alive = g.alive;
-        self.decided = Some(g.decided_tick);
+        let newest = newest_decided(self.decided, g.decided_tick);
+        if newest == g.decided_tick {
+            self.alive = g.alive;
+        }
+        self.decided = Some(newest);
     }
 
     pub fn handle_recorder_progress(&mut self, p: &RecorderProgress) {

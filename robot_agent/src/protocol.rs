@@ -11,7 +11,7 @@ use runtime::records::{AgentRecord, QpMode};
 use runtime::shell::Mode;
 use runtime::wait::STARTUP_REPEAT;
 use ipc_types::validate::InvalidMessage;
-use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, RobotReadings, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick};
+use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, RobotReadings, SharedMeasurement, VelocityCommand, WorldTick, WORLD_TICK_FINAL, WORLD_TICK_GRAPH_SEEN, graph_covers_tick, newest_decided};
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 use team_model::graph::bits;
@@ -318,11 +318,10 @@ impl AgentProtocol {
 
     /// A desired graph arrived: adopted if its epoch is newer (converted only then: the base
     /// station republishes the graph every tick). The tick it was decided at is noted, but a
-    /// start-up graph, sent again by a restarted base station, does not take back a decided one.
+    /// start-up graph, sent again by a restarted base station, or an older graph arriving late
+    /// does not take back a newer one.
     pub fn handle_desired_graph(&mut self, g: &DesiredGraph) {
-        if !(g.decided_tick == u64::MAX && self.graph_decided.is_some_and(|d| d != u64::MAX)) {
-            self.graph_decided = Some(g.decided_tick);
-        }
+        self.graph_decided = Some(newest_decided(self.graph_decided, g.decided_tick));
         if self.core.would_adopt(g.epoch) {
             self.core.adopt_graph(graph_in_force(g));
         }

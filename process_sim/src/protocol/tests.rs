@@ -147,6 +147,13 @@ fn a_lockstep_tick_ends_with_every_command_and_the_next_graph() {
     (1..9).for_each(|i| w.handle_command(&command(i, 1)));
     assert!(w.ready());
     assert_eq!(w.world_tick().alive, all_robots(9), "tick 1 went out with the team before the loss");
+    // The graph of tick 0, arriving late (a bridge that reconnected), takes back neither the
+    // loss nor the decision: robot 1 is still not waited for.
+    w.handle_desired_graph(&graph(0, all_robots(9)));
+    assert!(w.ready(), "still complete without robot 1");
+    w.advance(t0 + ms(6));
+    w.begin_tick(t0 + ms(6)).unwrap();
+    assert_eq!(w.world_tick().alive, all_robots(9) & !1, "tick 2 goes out without robot 1");
 }
 
 #[test]
