@@ -12,7 +12,7 @@ use robot_agent::agent::{AgentCore, AgentState};
 use robot_agent::protocol::{restore, robot_index, AgentConfig, AgentProtocol, Output, Saved, Waiting};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
 #[derive(Debug, Parser)]
@@ -48,12 +48,14 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let robot = args.robot;
     let in_team = |s: &team_model::Scenario| robot_index(robot, s.robot_count()).map(drop);
     let mut shell = ProcessShell::start_checked(&args.common, &agent_process(robot), in_team)?;
+    let shell_up = started.elapsed();
     let (s, ctx) = (shell.scenario.clone(), shell.ctx.clone());
     let me = robot_index(robot, s.robot_count())?;
     let mut core = AgentCore::new(&s, me)?;
     let records_path = data_path(shell.run_dir(), &format!("{}.jsonl", agent_process(robot)));
     let state_path = data_path(shell.run_dir(), &format!("{}.state.json", agent_process(robot)));
     restore_after_restart(&mut core, &records_path, &state_path);
+    let restored = started.elapsed();
     let mut out = Outlets {
         share: Outbox::create_for_robot(&shell.node, &shell.names, &ctx, me)?,
         command: Outbox::create(&shell.node, &shell.names, &ctx)?,
@@ -90,7 +92,11 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let share_waiter = if agent.share_wait_yields() { share_waiter.yielding_while_others_run() } else { share_waiter };
     carry_out(&mut agent, &mut out)?;
     shell.signal_ready()?;
-    info!("ready {:.1} ms after start", started.elapsed().as_secs_f64() * 1e3);
+    // Where a (re)start's time goes: the scenario, node and config; the predecessor's files; the
+    // iceoryx2 ports (a service each, one per graph neighbour among them).
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let ready = started.elapsed();
+    info!("ready {:.1} ms after start (shell {:.1} ms, restore {:.1} ms, ports {:.1} ms)", ms(ready), ms(shell_up), ms(restored - shell_up), ms(ready - restored));
 
     let (mut tick_pace, mut shares_pace, mut follow_failures) = (WaitPace::default(), WaitPace::default(), 0u64);
     while let Some(deadline) = agent.poll_timeout() {
