@@ -31,6 +31,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use team_model::Scenario;
 
+/// Deadline misses of all processes a run may have: the worst fault seen (a long partition)
+/// cost 12.
+const MAX_DEADLINE_MISSES: u64 = 60;
+
 /// What a run does to the hosts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum)]
 pub enum HostFaultKind {
@@ -271,6 +275,11 @@ fn check_host_outcome(setup: &HostSetup, reference: &Reference, o: &mut HostOutc
     if !summary.lost_robots.is_empty() {
         failures.push(format!("robots {:?} are still lost at the end", summary.lost_robots));
     }
+    // A fault costs a few ticks their deadline; a process left behind the world misses one every
+    // tick to the end.
+    if summary.deadline_misses > MAX_DEADLINE_MISSES {
+        failures.push(format!("{} lockstep deadlines missed (at most {MAX_DEADLINE_MISSES}): the loop did not recover", summary.deadline_misses));
+    }
     let injected = events.iter().filter(|e| matches!(e, FaultEvent::Injected { .. })).count();
     if injected != o.plan.script.steps.len() {
         failures.push(format!("{injected} of the script's {} actions carried out", o.plan.script.steps.len()));
@@ -285,10 +294,15 @@ fn check_host_outcome(setup: &HostSetup, reference: &Reference, o: &mut HostOutc
         }
     }
     if o.plan.kind == HostFaultKind::PartitionLong {
+        // Robots that answered the tick in progress before the cut may answer the next one in
+        // time once the link is back; the others are lost. Nobody on another host is.
         let robots = setup.roles.robot_hosts.iter().find(|(h, _)| h == &o.plan.script.host).map(|(_, r)| r.clone()).unwrap_or_default();
-        let missing: Vec<usize> = robots.iter().copied().filter(|r| !ever_lost.contains(r)).collect();
-        if !missing.is_empty() {
-            failures.push(format!("robots {missing:?} of the cut host {} were never declared lost", o.plan.script.host));
+        if !robots.iter().any(|r| ever_lost.contains(r)) {
+            failures.push(format!("no robot of the cut host {} ({robots:?}) was declared lost", o.plan.script.host));
+        }
+        let elsewhere: Vec<usize> = ever_lost.iter().copied().filter(|r| !robots.contains(r)).collect();
+        if !elsewhere.is_empty() {
+            failures.push(format!("robots {elsewhere:?} on other hosts than the cut {} were declared lost", o.plan.script.host));
         }
     }
     failures
