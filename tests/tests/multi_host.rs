@@ -76,3 +76,25 @@ fn without_the_rights_to_make_namespaces_the_run_says_so_and_stops() {
     assert!(stderr.contains("CAP_SYS_ADMIN"), "{stderr}");
     assert!(!out.join("data").exists(), "nothing started");
 }
+
+#[test]
+fn a_fault_script_that_names_no_host_of_the_layout_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let (script, out) = (dir.path().join("faults.json"), dir.path().join("run"));
+    std::fs::write(&script, r#"{"host": "team-z", "at_tick": 10, "steps": [{"after_ms": 0, "action": "link-down"}, {"after_ms": 500, "action": "link-up"}]}"#).unwrap();
+    let result = Command::new(binary("resmon"))
+        .args(["run", "--hosts", &layout(), "--quiet", "--prefix", &unique_prefix("f"), "--faults"])
+        .arg(&script)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("resmon runs");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success());
+    assert!(stderr.contains("the fault script names host `team-z`, which is not in the layout (hosts: base, team-a, team-b)"), "{stderr}");
+    assert!(!out.join("data").exists(), "nothing started");
+    // Without --hosts there is nothing to play it on.
+    let result = Command::new(binary("resmon")).args(["run", "--quiet", "--faults"]).arg(&script).output().expect("resmon runs");
+    assert!(!result.status.success());
+    assert!(String::from_utf8_lossy(&result.stderr).contains("--hosts"), "{}", String::from_utf8_lossy(&result.stderr));
+}
