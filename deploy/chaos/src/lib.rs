@@ -112,8 +112,8 @@ pub struct ChaosArgs {
     /// Runs of each other selected kind.
     #[arg(long, default_value_t = 2)]
     pub per_kind: usize,
-    /// Kinds to run, comma-separated (default: all).
-    #[arg(long, value_enum, value_delimiter = ',')]
+    /// Kinds of process kills to run, comma-separated (default: all; --host-kinds with --hosts).
+    #[arg(long, value_enum, value_delimiter = ',', conflicts_with = "hosts")]
     pub kinds: Option<Vec<KillKind>>,
     /// Seed of the kill points.
     #[arg(long, default_value_t = 1)]
