@@ -1075,6 +1075,26 @@ mod tests {
     }
 
     #[test]
+    fn a_load_keeps_a_core_busy_until_dropped() {
+        let cpu_ms = || {
+            // SAFETY: getrusage fills the struct it is given.
+            let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+            unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+            (u.ru_utime.tv_sec * 1000 + u.ru_utime.tv_usec / 1000 + u.ru_stime.tv_sec * 1000 + u.ru_stime.tv_usec / 1000) as f64
+        };
+        let before = cpu_ms();
+        let load = Load::start(1);
+        std::thread::sleep(Duration::from_millis(300));
+        drop(load);
+        let spent = cpu_ms() - before;
+        assert!(spent >= 50.0, "the spinning thread used {spent} ms of CPU in 300 ms");
+        let idle = cpu_ms();
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(cpu_ms() - idle < 50.0, "the thread stopped with the load");
+        assert!(Load::start(0).threads.is_empty());
+    }
+
+    #[test]
     fn faults_are_counted_per_robot_and_sensor() {
         let accepted = |robot, sensor| JournalEntry::FaultAccepted { robot, sensor, detected_tick: 1, received_tick: 2 };
         let counts = accepted_faults(&[accepted(6, 3), JournalEntry::Assembled { epoch: 1, tick: 3 }, accepted(6, 3), accepted(1, 0)]);
