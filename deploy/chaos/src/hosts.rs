@@ -10,8 +10,9 @@
 //!   journal replayed offline, as the single-host suite does);
 //! - every robot back and OHO, and the team connected, at the end;
 //! - `partition`, `flap`, `tunnel-crash`: nobody declared lost and the decisions of the reference
-//!   (a cut shorter than the lost-robot grace period changes none); `partition-long`: the cut
-//!   host's robots declared lost, then back.
+//!   (a cut shorter than the lost-robot grace period changes none); `partition-long`: robots of
+//!   the cut host, and only of it, declared lost, then back; `base-partition`: every agent kept
+//!   estimating on its last desired graph through the cut.
 //!
 //! The figures (from `RUN_DIR/data/faults.jsonl`, polled every 10 ms): link loss to "lost",
 //! link return (host start, tunnel kill) to back in the loop, deadline misses, and the agent
@@ -293,6 +294,9 @@ fn check_host_outcome(setup: &HostSetup, reference: &Reference, o: &mut HostOutc
             failures.push(format!("the decisions differ from the reference's (final graph {:?}, the reference's {:?})", summary.final_edges, reference.summary.final_edges));
         }
     }
+    if o.plan.kind == HostFaultKind::BasePartition {
+        failures.extend(agents_held_their_graph(&run, setup.scenario.robot_count(), &events));
+    }
     if o.plan.kind == HostFaultKind::PartitionLong {
         // Robots that answered the tick in progress before the cut may answer the next one in
         // time once the link is back; the others are lost. Nobody on another host is.
@@ -303,6 +307,33 @@ fn check_host_outcome(setup: &HostSetup, reference: &Reference, o: &mut HostOutc
         let elsewhere: Vec<usize> = ever_lost.iter().copied().filter(|r| !robots.contains(r)).collect();
         if !elsewhere.is_empty() {
             failures.push(format!("robots {elsewhere:?} on other hosts than the cut {} were declared lost", o.plan.script.host));
+        }
+    }
+    failures
+}
+
+/// While the base station is cut off, every agent keeps estimating (a record for every tick the
+/// world published in the cut) and keeps its last desired graph (one epoch through the cut; the
+/// first tick of the cut may still adopt a graph that arrived just before it).
+fn agents_held_their_graph(run: &Path, robots: usize, events: &[FaultEvent]) -> Vec<String> {
+    let at = |wanted: FaultAction| events.iter().find_map(|e| if let FaultEvent::Injected { ms, action, .. } = e { (*action == wanted).then_some(*ms) } else { None });
+    let (Some(down), Some(up)) = (at(FaultAction::LinkDown), at(FaultAction::LinkUp)) else { return vec!["the cut and the return are not both in the fault events".into()] };
+    let ticks: Vec<u64> = events.iter().filter_map(|e| if let FaultEvent::Tick { ms, tick } = e { (*ms > down && *ms < up).then_some(*tick) } else { None }).skip(1).collect();
+    let mut failures = Vec::new();
+    for robot in 1..=robots {
+        let records: Vec<runtime::records::AgentRecord> = match read_jsonl(&data_path(run, &format!("{}.jsonl", runtime::records::agent_process(robot)))) {
+            Ok(r) => r,
+            Err(e) => return vec![format!("agent records: {e}")],
+        };
+        let during: Vec<&runtime::records::AgentRecord> = records.iter().filter(|r| ticks.contains(&r.tick)).collect();
+        let heard: BTreeSet<u64> = during.iter().map(|r| r.tick).collect();
+        let unanswered: Vec<u64> = ticks.iter().copied().filter(|t| !heard.contains(t)).collect();
+        if !unanswered.is_empty() {
+            failures.push(format!("robot {robot} stopped estimating while the base station was cut off: no record of ticks {unanswered:?}"));
+        }
+        let epochs: BTreeSet<u64> = during.iter().map(|r| r.epoch).collect();
+        if epochs.len() > 1 {
+            failures.push(format!("robot {robot} changed its graph while the base station was cut off: epochs {epochs:?}"));
         }
     }
     failures
@@ -501,6 +532,35 @@ mod tests {
         // Still one robot lost at the end: not back in the loop.
         let partial = [inj(0.0, LinkDown), change(10.0, vec![6, 7], vec![]), inj(20.0, LinkUp), change(30.0, vec![], vec![6])];
         assert_eq!(figures(&partial), (Some(10.0), None));
+    }
+
+    #[test]
+    fn a_cut_base_station_leaves_the_agents_estimating_on_their_last_graph() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |robot: usize, ticks: &[(u64, u64)]| {
+            let path = data_path(dir.path(), &format!("agent-{robot}.jsonl"));
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            let lines: Vec<String> = ticks.iter().map(|&(tick, epoch)| serde_json::json!({"tick": tick, "robot": robot, "epoch": epoch, "healthy_sensors": [1], "oho": true, "lambda_min": 0.1, "estimate": [0.0], "neighbours_heard": [], "qp_mode": "nominal"}).to_string()).collect();
+            std::fs::write(path, lines.join("\n") + "\n").unwrap();
+        };
+        let tick = |ms: f64, tick| FaultEvent::Tick { ms, tick };
+        let events = [
+            tick(10.0, 100),
+            FaultEvent::Injected { ms: 20.0, action: FaultAction::LinkDown, host: "base".into() },
+            tick(30.0, 101),
+            tick(5030.0, 102),
+            tick(10030.0, 103),
+            FaultEvent::Injected { ms: 12000.0, action: FaultAction::LinkUp, host: "base".into() },
+            tick(12100.0, 104),
+        ];
+        // Robot 1 adopts epoch 3 at the first tick of the cut (it came just before), then keeps it.
+        write(1, &[(100, 2), (101, 3), (102, 3), (103, 3), (104, 4)]);
+        write(2, &[(100, 3), (101, 3), (102, 3), (103, 3), (104, 4)]);
+        assert_eq!(agents_held_their_graph(dir.path(), 2, &events), Vec::<String>::new());
+        write(2, &[(100, 3), (101, 3), (102, 3), (103, 4)]);
+        assert_eq!(agents_held_their_graph(dir.path(), 2, &events), vec!["robot 2 changed its graph while the base station was cut off: epochs {3, 4}".to_string()]);
+        write(2, &[(100, 3), (101, 3), (103, 3)]);
+        assert_eq!(agents_held_their_graph(dir.path(), 2, &events), vec!["robot 2 stopped estimating while the base station was cut off: no record of ticks [102]".to_string()]);
     }
 
     #[test]
