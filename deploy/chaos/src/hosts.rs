@@ -24,7 +24,7 @@ use hosts::faults::{FaultAction, FaultEvent, FaultScript, FaultStep, FAULT_EVENT
 use hosts::layout::HostLayout;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use runner::files::{run_files, RunChild};
+use runner::files::RunChild;
 use runtime::records::{data_path, read_jsonl};
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -225,22 +225,10 @@ pub(crate) fn execute_host_run(setup: &HostSetup, reference: &Reference, plan: H
     o
 }
 
-/// Processes, shared-memory files, namespaces and host directories of the run still there.
+/// Processes (any mentioning the prefix: the tunnels carry it only inside their arguments),
+/// shared-memory files, namespaces and host directories of the run still there.
 fn host_leftovers(prefix: &str, run_pid: u32) -> Vec<String> {
-    let deadline = Instant::now() + Duration::from_secs(3);
-    let mut pids = supervisor::procs::pids_mentioning(prefix);
-    while !pids.is_empty() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(50));
-        pids = supervisor::procs::pids_mentioning(prefix);
-    }
-    let mut out = Vec::new();
-    if !pids.is_empty() {
-        out.push(format!("processes left after the run: {pids:?}"));
-    }
-    let files = run_files(prefix);
-    if !files.is_empty() {
-        out.push(format!("{} shared-memory file(s) left after the run, e.g. {}", files.len(), files[0].display()));
-    }
+    let mut out = crate::leftovers(prefix, || supervisor::procs::pids_mentioning(prefix));
     let netns = hosts::netns::leftovers_of(run_pid);
     if !netns.is_empty() {
         out.push(format!("namespaces or host directories left after the run: {netns:?}"));

@@ -609,7 +609,7 @@ fn execute(setup: &Setup, reference: &Reference, plan: KillPlan, dir: &Path) -> 
         outcome.failures.push(e);
     }
     outcome.failures.extend(finish_run(&mut child, setup.timeout.saturating_sub(started.elapsed())));
-    outcome.failures.extend(leftovers(&prefix));
+    outcome.failures.extend(leftovers(&prefix, || pids_with_args(&[&format!("--prefix {prefix}")])));
     drop(child);
     if outcome.failures.is_empty() {
         outcome.failures.extend(check_outcome(&setup.scenario, reference, &outcome, setup.lost_grace));
@@ -730,14 +730,14 @@ fn disturb(setup: &Setup, child: &mut RunChild, prefix: &str, outcome: &mut RunO
     Ok(())
 }
 
-/// Processes or shared-memory files of the run still there shortly after it ended.
-fn leftovers(prefix: &str) -> Vec<String> {
-    let needle = format!("--prefix {prefix}");
+/// Processes (as `find` lists them) or shared-memory files of the run still there shortly after
+/// it ended.
+fn leftovers(prefix: &str, find: impl Fn() -> Vec<i32>) -> Vec<String> {
     let deadline = Instant::now() + Duration::from_secs(3);
-    let mut pids = pids_with_args(&[&needle]);
+    let mut pids = find();
     while !pids.is_empty() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(50));
-        pids = pids_with_args(&[&needle]);
+        pids = find();
     }
     let mut out = Vec::new();
     let alive: Vec<i32> = pids.into_iter().filter(|&p| pid_alive(p)).collect();

@@ -14,7 +14,7 @@ use runner::run::{launch_vars, prepare_run_dir, resolve_bin_dir, robot_ids, run_
 use runner::{RunArgs, RunError};
 use supervisor::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
 use planner::Policy;
-use runtime::records::{data_path, BaseRecord, JsonlTail, WorldRecord};
+use runtime::records::{data_path, BaseRecord, JsonlTail};
 use runtime::shell::Mode;
 use std::collections::BTreeMap;
 use std::net::IpAddr;
@@ -384,6 +384,12 @@ impl HostLauncher<'_> {
     }
 }
 
+/// The tick of a world record, all the fault script needs of it (the rest is not parsed).
+#[derive(serde::Deserialize)]
+struct TickOf {
+    tick: u64,
+}
+
 /// A fault script being played: the driver, the records it follows, and the events file.
 struct FaultPlay {
     driver: FaultDriver,
@@ -418,7 +424,7 @@ impl FaultPlay {
     /// Notes the new world ticks and team changes, then carries out the actions due.
     fn step(&mut self, simulated: &crate::netns::SimulatedHosts, launcher: &HostLauncher, hosts: &mut [HostProcess]) -> Result<(), HostsError> {
         let now = Instant::now();
-        for w in self.world.read_new::<WorldRecord>() {
+        for w in self.world.read_new::<TickOf>() {
             self.driver.see_tick(w.tick, now);
             self.note(FaultEvent::Tick { ms: self.ms(now), tick: w.tick });
         }

@@ -5,7 +5,7 @@ use reports::outputs::write_outputs;
 use reports::Summary;
 use supervisor::launch::LaunchFile;
 use supervisor::supervisor::{install_signal_handlers, signal_received, ProcessState, Supervisor, SupervisorOptions, SupervisorReport};
-use runtime::records::{data_path, read_jsonl, BaseRecord, JsonlTail, WORLD_PROCESS};
+use runtime::records::{data_path, BaseRecord, JsonlTail, WORLD_PROCESS};
 use planner::Policy;
 use runtime::shell::Mode;
 use std::collections::BTreeMap;
@@ -262,13 +262,12 @@ pub fn final_line(s: &Summary, run_dir: &Path) -> String {
 
 /// Follows the world's and the base station's records to show progress.
 pub struct Progress {
-    run_dir: PathBuf,
     ticks: u64,
     show: bool,
     tty: bool,
     world: JsonlTail,
     ticks_seen: u64,
-    faults_seen: usize,
+    base: JsonlTail,
     last_print: Instant,
     /// The tick count last printed as a line (not on a terminal).
     ticks_printed: u64,
@@ -276,7 +275,7 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(run_dir: &Path, ticks: u64, show: bool) -> Self {
-        Self { run_dir: run_dir.into(), ticks, show, tty: std::io::stdout().is_terminal(), world: JsonlTail::new(data_path(run_dir, "world.jsonl")), ticks_seen: 0, faults_seen: 0, last_print: Instant::now(), ticks_printed: 0 }
+        Self { ticks, show, tty: std::io::stdout().is_terminal(), world: JsonlTail::new(data_path(run_dir, "world.jsonl")), ticks_seen: 0, base: JsonlTail::new(data_path(run_dir, "base.jsonl")), last_print: Instant::now(), ticks_printed: 0 }
     }
 
     pub fn update(&mut self) {
@@ -286,15 +285,11 @@ impl Progress {
         self.last_print = Instant::now();
         // Counted, not parsed: only the number of world records matters here.
         self.ticks_seen += self.world.read_new::<serde::de::IgnoredAny>().len() as u64;
-        if let Ok(records) = read_jsonl::<BaseRecord>(&data_path(&self.run_dir, "base.jsonl")) {
-            let faults: Vec<&BaseRecord> = records.iter().filter(|r| matches!(r, BaseRecord::Fault { .. })).collect();
-            for r in &faults[self.faults_seen.min(faults.len())..] {
-                if let BaseRecord::Fault { tick, robot, sensor, verdict, added, .. } = r {
-                    self.clear_line();
-                    println!("  tick {tick}: robot {robot} lost sensor {sensor}: {verdict}{}", if added.is_empty() { String::new() } else { format!(", new edges {added:?}") });
-                }
+        for r in self.base.read_new::<BaseRecord>() {
+            if let BaseRecord::Fault { tick, robot, sensor, verdict, added, .. } = r {
+                self.clear_line();
+                println!("  tick {tick}: robot {robot} lost sensor {sensor}: {verdict}{}", if added.is_empty() { String::new() } else { format!(", new edges {added:?}") });
             }
-            self.faults_seen = faults.len();
         }
         let line = format!("  tick {}/{}", self.ticks_seen, self.ticks);
         if self.tty {
