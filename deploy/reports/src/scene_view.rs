@@ -5,7 +5,7 @@
 //! (cylinders and spheres as discs, triangles filled, lines, texts); z is dropped.
 
 use crate::plotting::{register_fonts, FONT};
-use foxglove::messages::{line_primitive, Color as SceneColor, FrameTransforms, Point3, Pose, SceneEntity, SceneUpdate};
+use foxglove::messages::{line_primitive, Color as SceneColor, FrameTransforms, Point3, Pose, SceneEntity, SceneUpdate, Vector3};
 use plotters::prelude::*;
 use prost::Message;
 use std::path::{Path, PathBuf};
@@ -136,10 +136,14 @@ impl Frame2 {
 
 fn draw_entity<DB: DrawingBackend>(chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>, e: &SceneEntity, frame: Frame2, px_per_m: f64) -> Result<(), String> {
     let de = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    // Cylinders and spheres are discs seen from above (a sphere at least 2 px, to stay visible).
+    let disc = |chart: &mut ChartContext<'_, DB, _>, pose, size: Option<&Vector3>, color, min_px: f64| {
+        let f = frame.then(Frame2::of_pose(pose));
+        let r = size.map_or(0.0, |s| s.x / 2.0);
+        chart.draw_series(std::iter::once(Circle::new((f.x, f.y), (r * px_per_m).round().max(min_px) as i32, rgba(color).filled()))).map(drop).map_err(de)
+    };
     for c in &e.cylinders {
-        let f = frame.then(Frame2::of_pose(c.pose.as_ref()));
-        let r = c.size.as_ref().map_or(0.0, |s| s.x / 2.0);
-        chart.draw_series(std::iter::once(Circle::new((f.x, f.y), (r * px_per_m).round().max(1.0) as i32, rgba(c.color.as_ref()).filled()))).map_err(de)?;
+        disc(chart, c.pose.as_ref(), c.size.as_ref(), c.color.as_ref(), 1.0)?;
     }
     for t in &e.triangles {
         let f = frame.then(Frame2::of_pose(t.pose.as_ref()));
@@ -166,9 +170,7 @@ fn draw_entity<DB: DrawingBackend>(chart: &mut ChartContext<'_, DB, Cartesian2d<
         chart.draw_series(std::iter::once(PathElement::new(vec![(f.x, f.y), (f.x + len * f.yaw.cos(), f.y + len * f.yaw.sin())], rgba(a.color.as_ref()).stroke_width(2)))).map_err(de)?;
     }
     for s in &e.spheres {
-        let f = frame.then(Frame2::of_pose(s.pose.as_ref()));
-        let r = s.size.as_ref().map_or(0.0, |s| s.x / 2.0);
-        chart.draw_series(std::iter::once(Circle::new((f.x, f.y), (r * px_per_m).round().max(2.0) as i32, rgba(s.color.as_ref()).filled()))).map_err(de)?;
+        disc(chart, s.pose.as_ref(), s.size.as_ref(), s.color.as_ref(), 2.0)?;
     }
     for t in &e.texts {
         let f = frame.then(Frame2::of_pose(t.pose.as_ref()));
