@@ -33,7 +33,7 @@ fn plot(title: &str, field: &str, robots: usize) -> Value {
 /// (0-based) are shown; the other robots' are one click away in the 3D panel's topic list.
 pub fn layout(robots: usize, selected: usize) -> Value {
     let mut topics = serde_json::Map::new();
-    for t in [SceneTopic::Team, SceneTopic::Drones] {
+    for t in [SceneTopic::Team, SceneTopic::Sensors, SceneTopic::Drones] {
         topics.insert(t.topic(), json!({ "visible": true }));
     }
     topics.insert(SceneTopic::Robots.topic(), json!({ "visible": false }));
@@ -102,5 +102,6 @@ mod tests {
         let topics = l["configById"]["3D!resmon-scene"]["topics"].as_object().unwrap();
         assert_eq!(topics["/scene/robot_1/delta_disk"]["visible"], true);
         assert_eq!(topics["/scene/robot_2/delta_disk"]["visible"], false);
+        assert_eq!(topics["/scene/sensors"]["visible"], true, "the pies are part of the team");
     }
 }

@@ -9,8 +9,11 @@
 //!
 //! Channels (all stamped with simulated time, like the resmon topics):
 //! - `/tf` (`foxglove.FrameTransforms`): `world` → `robot_<i>` (pose) and `world` → `drone_<k>`;
-//! - `/scene/team` (`foxglove.SceneUpdate`): robots (body, heading, a pie of their sensors, greyed
-//!   when failed), drones, the arena and the communication graph's edges by [`EdgeState`];
+//! - `/scene/team` (`foxglove.SceneUpdate`): robots (body, heading, id), drones, the arena and the
+//!   communication graph's edges by [`EdgeState`];
+//! - `/scene/sensors` (`foxglove.SceneUpdate`): each robot's pie of the sensors it started with,
+//!   greyed when failed, in the robot's own frame: sent when a robot's sensors change and with
+//!   what changes rarely, not every tick (the pies are most of a scene's bytes);
 //! - `/scene/robots`, `/scene/drones` (`foxglove.PosesInFrame`): the robots' poses, the drones'
 //!   true positions; `/scene/robot_<i>/estimate`: robot i's estimate of the drones;
 //! - `/scene/robot_<i>/delta_disk` (`foxglove.SceneUpdate`): robot i's Δ-disk, in its own frame;
@@ -41,7 +44,7 @@ pub const WORLD_FRAME: &str = "world";
 /// Metadata key of the scene channels naming the robot a per-robot channel belongs to.
 const ROBOT_KEY: &str = "robot";
 
-/// Ticks between two sends of what changes rarely (the arena, the Δ-disks), so that a viewer
+/// Ticks between two sends of what changes rarely (the arena, the Δ-disks, the pies), so that a viewer
 /// that seeks or connects late still gets them within a second of the paper's run.
 const STATIC_EVERY_TICKS: u64 = 30;
 
@@ -49,6 +52,8 @@ const STATIC_EVERY_TICKS: u64 = 30;
 const ROBOT_RADIUS: f64 = 0.055;
 const ROBOT_HEIGHT: f64 = 0.04;
 const DRONE_DIAMETER: f64 = 0.07;
+/// Triangles per sector of a robot's pie.
+const PIE_STEPS: usize = 12;
 /// Height of the drawn edges above the floor, so that they are not hidden by it.
 const EDGE_Z: f64 = 0.01;
 
@@ -124,6 +129,7 @@ impl EdgeState {
 pub enum SceneTopic {
     Transforms,
     Team,
+    Sensors,
     Robots,
     Drones,
     Estimate(usize),
@@ -138,6 +144,7 @@ impl SceneTopic {
         match self {
             SceneTopic::Transforms => "/tf".into(),
             SceneTopic::Team => "/scene/team".into(),
+            SceneTopic::Sensors => "/scene/sensors".into(),
             SceneTopic::Robots => "/scene/robots".into(),
             SceneTopic::Drones => "/scene/drones".into(),
             SceneTopic::Estimate(i) => format!("/scene/robot_{}/estimate", i + 1),
@@ -150,7 +157,7 @@ impl SceneTopic {
     fn schema(self) -> Schema {
         let s = match self {
             SceneTopic::Transforms => FrameTransforms::get_schema(),
-            SceneTopic::Team | SceneTopic::DeltaDisk(_) => SceneUpdate::get_schema(),
+            SceneTopic::Team | SceneTopic::Sensors | SceneTopic::DeltaDisk(_) => SceneUpdate::get_schema(),
             SceneTopic::Robots | SceneTopic::Drones | SceneTopic::Estimate(_) => PosesInFrame::get_schema(),
             SceneTopic::Metrics => Some(metrics_schema()),
             SceneTopic::Events => Log::get_schema(),
@@ -281,6 +288,8 @@ pub struct SceneBuilder {
     latest: Vec<Option<AgentStatusJson>>,
     newest_world_tick: Option<u64>,
     last_static: Option<u64>,
+    /// The healthy sensors each robot's pie last showed (`None`: not drawn).
+    last_pies: Vec<Option<Vec<usize>>>,
     out: VecDeque<SceneMessage>,
 }
 
@@ -297,7 +306,7 @@ impl SceneBuilder {
             initial_sensors: s.initial_resources.iter().map(|g| team_model::sensors::set_members(*g).map(|k| k + 1).collect()).collect(),
             initial_edges: s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect(),
         };
-        let mut topics = vec![SceneTopic::Transforms, SceneTopic::Team, SceneTopic::Robots, SceneTopic::Drones, SceneTopic::Metrics, SceneTopic::Events];
+        let mut topics = vec![SceneTopic::Transforms, SceneTopic::Team, SceneTopic::Sensors, SceneTopic::Robots, SceneTopic::Drones, SceneTopic::Metrics, SceneTopic::Events];
         topics.extend((0..robots).map(SceneTopic::Estimate));
         topics.extend((0..robots).map(SceneTopic::DeltaDisk));
         let channels: Vec<SceneChannel> = topics
@@ -310,7 +319,7 @@ impl SceneBuilder {
             })
             .collect();
         let index = channels.iter().enumerate().map(|(k, c)| (c.topic.clone(), k)).collect();
-        Self { layout, channels, index, frames: BTreeMap::new(), graphs: Vec::new(), latest: vec![None; robots], newest_world_tick: None, last_static: None, out: VecDeque::new() }
+        Self { layout, channels, index, frames: BTreeMap::new(), graphs: Vec::new(), latest: vec![None; robots], newest_world_tick: None, last_static: None, last_pies: vec![None; robots], out: VecDeque::new() }
     }
 
     /// The scene's channels, in the order [`SceneMessage::channel`] indexes.
@@ -446,11 +455,13 @@ impl SceneBuilder {
         // The team.
         let graph = self.graph_at(tick).cloned();
         let mut entities = Vec::new();
+        let mut pies: Vec<Option<Vec<usize>>> = vec![None; n];
         for i in 0..n {
             let Some(p) = poses[i] else { continue };
             let status = f.statuses[i].as_ref().or(self.latest[i].as_ref());
             let alive = world.alive.contains(&(i + 1));
             entities.push(self.robot_entity(ts, i, p, status, alive));
+            pies[i] = Some(status.map(|s| s.healthy_sensors.clone()).unwrap_or_else(|| self.layout.initial_sensors[i].clone()));
         }
         for (k, &p) in drones.iter().enumerate() {
             let sphere = SpherePrimitive { pose: Some(pose(p, 0.0)), size: Some(Vector3 { x: DRONE_DIAMETER, y: DRONE_DIAMETER, z: DRONE_DIAMETER }), color: Some(rgba([20, 20, 20], 0.9)) };
@@ -479,6 +490,11 @@ impl SceneBuilder {
             entities.push(SceneEntity { timestamp: Some(ts), frame_id: WORLD_FRAME.into(), id: "arena".into(), lines: vec![line], ..Default::default() });
         }
         self.push(SceneTopic::Team, tick, &SceneUpdate { deletions: vec![], entities });
+        if send_static || pies != self.last_pies {
+            let entities = pies.iter().enumerate().filter_map(|(i, h)| h.as_ref().map(|h| self.sensor_pie(ts, i, h))).collect();
+            self.push(SceneTopic::Sensors, tick, &SceneUpdate { deletions: vec![], entities });
+            self.last_pies = pies;
+        }
 
         // Per robot: its estimate, and its Δ-disk.
         for i in 0..n {
@@ -529,25 +545,8 @@ impl SceneBuilder {
             color: Some(rgba(body_rgb, if alive { 0.9 } else { 0.4 })),
         };
         let arrow = ArrowPrimitive { pose: Some(pose([x, y, ROBOT_HEIGHT], heading)), shaft_length: 0.08, shaft_diameter: 0.012, head_length: 0.03, head_diameter: 0.03, color: Some(rgba([30, 30, 30], 1.0)) };
-        // The pie of Fig. 5: one sector per sensor the robot started with, grey once failed.
         let sensors = &self.layout.initial_sensors[i];
         let healthy: &[usize] = status.map(|s| s.healthy_sensors.as_slice()).unwrap_or(sensors);
-        let mut triangles = Vec::new();
-        let z = ROBOT_HEIGHT + 0.002;
-        let sector = 2.0 * std::f64::consts::PI / sensors.len().max(1) as f64;
-        for (k, &sensor) in sensors.iter().enumerate() {
-            let rgb = if healthy.contains(&sensor) { sensor_rgb(sensor - 1) } else { FAILED_SENSOR_RGB };
-            let steps = 12;
-            let mut points = Vec::with_capacity(3 * steps);
-            for s in 0..steps {
-                let a0 = k as f64 * sector + s as f64 * sector / steps as f64;
-                let a1 = a0 + sector / steps as f64;
-                points.push(Point3 { x, y, z });
-                points.push(Point3 { x: x + ROBOT_RADIUS * a0.cos(), y: y + ROBOT_RADIUS * a0.sin(), z });
-                points.push(Point3 { x: x + ROBOT_RADIUS * a1.cos(), y: y + ROBOT_RADIUS * a1.sin(), z });
-            }
-            triangles.push(TriangleListPrimitive { pose: Some(pose([0.0; 3], 0.0)), points, color: Some(rgba(rgb, 1.0)), ..Default::default() });
-        }
         let label = TextPrimitive { pose: Some(pose([x, y, ROBOT_HEIGHT + 0.06], 0.0)), billboard: true, font_size: 14.0, scale_invariant: true, color: Some(rgba([0, 0, 0], 1.0)), text: (i + 1).to_string() };
         let meta = [
             ("robot", (i + 1).to_string()),
@@ -559,7 +558,28 @@ impl SceneBuilder {
         ]
         .map(|(key, value)| foxglove::messages::KeyValuePair { key: key.into(), value })
         .to_vec();
-        SceneEntity { timestamp: Some(ts), frame_id: WORLD_FRAME.into(), id: format!("robot/{}", i + 1), cylinders: vec![body], arrows: vec![arrow], triangles, texts: vec![label], metadata: meta, ..Default::default() }
+        SceneEntity { timestamp: Some(ts), frame_id: WORLD_FRAME.into(), id: format!("robot/{}", i + 1), cylinders: vec![body], arrows: vec![arrow], texts: vec![label], metadata: meta, ..Default::default() }
+    }
+
+    /// The pie of Fig. 5 on top of robot i, in its own frame: one sector per sensor it started
+    /// with, in the sensor's colour, grey once failed (not in `healthy`). A sector is a fan of
+    /// [`PIE_STEPS`] triangles over shared points (indexed).
+    fn sensor_pie(&self, ts: Timestamp, i: usize, healthy: &[usize]) -> SceneEntity {
+        let sensors = &self.layout.initial_sensors[i];
+        let sector = 2.0 * std::f64::consts::PI / sensors.len().max(1) as f64;
+        let triangles = sensors
+            .iter()
+            .enumerate()
+            .map(|(k, &sensor)| {
+                let rgb = if healthy.contains(&sensor) { sensor_rgb(sensor - 1) } else { FAILED_SENSOR_RGB };
+                let rim = (0..=PIE_STEPS).map(|s| k as f64 * sector + s as f64 * sector / PIE_STEPS as f64).map(|a| Point3 { x: ROBOT_RADIUS * a.cos(), y: ROBOT_RADIUS * a.sin(), z: 0.0 });
+                let points = std::iter::once(Point3 { x: 0.0, y: 0.0, z: 0.0 }).chain(rim).collect();
+                let indices = (1..=PIE_STEPS as u32).flat_map(|s| [0, s, s + 1]).collect();
+                TriangleListPrimitive { pose: Some(pose([0.0, 0.0, ROBOT_HEIGHT + 0.002], 0.0)), points, color: Some(rgba(rgb, 1.0)), indices, ..Default::default() }
+            })
+            .collect();
+        let meta = vec![foxglove::messages::KeyValuePair { key: "healthy_sensors".into(), value: ids(healthy) }];
+        SceneEntity { timestamp: Some(ts), frame_id: format!("robot_{}", i + 1), id: format!("sensors/{}", i + 1), frame_locked: true, triangles, metadata: meta, ..Default::default() }
     }
 
     fn delta_disk(&self, ts: Timestamp, i: usize) -> SceneUpdate {

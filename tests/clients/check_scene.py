@@ -14,6 +14,8 @@ Checks:
   carries the same robot frames;
 - the edges drawn at the last tick (in force, assembling and added together) are the run's
   `final_edges`;
+- the pies of the sensors last sent (`/scene/sensors`) show each robot's `final_resources`: its
+  healthy sensors in the metadata, and as many coloured (not grey) sectors;
 - the metrics' λ_min and OHO are the CSV's.
 """
 
@@ -35,6 +37,7 @@ class JsonDecoderFactory(McapDecoderFactory):
 EXPECTED = {
     "/tf": ("foxglove.FrameTransforms", "protobuf", "protobuf"),
     "/scene/team": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
+    "/scene/sensors": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
     "/scene/robots": ("foxglove.PosesInFrame", "protobuf", "protobuf"),
     "/scene/drones": ("foxglove.PosesInFrame", "protobuf", "protobuf"),
     "/scene/events": ("foxglove.Log", "protobuf", "protobuf"),
@@ -42,6 +45,8 @@ EXPECTED = {
 }
 RESMON_TOPICS = ["/world/tick", "/world/truth", "/agent/status", "/base/desired_graph", "/base/decision"]
 EDGE_ENTITIES = ["edges/in_force", "edges/assembling", "edges/added"]
+# The grey of a failed sensor (recorder::scene::FAILED_SENSOR_RGB).
+FAILED_RGB = (198, 200, 210)
 # The CSV prints positions with 6 decimals and λ_min with 7 significant digits.
 POSE_TOL = 1e-6 * 0.5 + 1e-12
 
@@ -86,9 +91,10 @@ def main(run_dir):
 
         dt = None
         robots_by_tick, team_by_tick, tf_by_tick, metrics_by_tick = {}, {}, {}, {}
+        last_sensors = None
         counts = defaultdict(int)
         for schema, channel, message, decoded in reader.iter_decoded_messages(
-            topics=["/scene/robots", "/scene/team", "/tf", "/scene/metrics", "/world/tick"]
+            topics=["/scene/robots", "/scene/team", "/scene/sensors", "/tf", "/scene/metrics", "/world/tick"]
         ):
             counts[channel.topic] += 1
             t = message.log_time
@@ -106,6 +112,8 @@ def main(run_dir):
                 team_by_tick[t] = decoded
             elif channel.topic == "/tf":
                 tf_by_tick[t] = decoded
+            elif channel.topic == "/scene/sensors":
+                last_sensors = decoded
 
     checked = 0
     last_tick = max(rows)
@@ -165,6 +173,18 @@ def main(run_dir):
             if shown != final:
                 failures.append(f"edges shown at the end {sorted(shown)} != final_edges {sorted(final)}")
             final_shown = sorted(shown)
+
+    pies = {e.id: e for e in last_sensors.entities} if last_sensors else {}
+    for i, healthy in enumerate(summary["final_resources"], start=1):
+        e = pies.get(f"sensors/{i}")
+        if e is None:
+            failures.append(f"no pie of robot {i} in the last /scene/sensors")
+            continue
+        meta = {kv.key: kv.value for kv in e.metadata}
+        shown = [] if meta.get("healthy_sensors") in (None, "none") else [int(k) for k in meta["healthy_sensors"].split(",")]
+        coloured = sum(1 for t in e.triangles if tuple(round(c * 255) for c in (t.color.r, t.color.g, t.color.b)) != FAILED_RGB)
+        if shown != sorted(healthy) or coloured != len(healthy):
+            failures.append(f"robot {i}: the pie shows sensors {shown} in {coloured} coloured sectors; final_resources {healthy}")
 
     report = {"ticks_checked": checked, "messages": dict(counts), "final_edges_shown": final_shown if checked else []}
     print(json.dumps(report))

@@ -24,6 +24,11 @@ const wanted = new Set(topicList.split(","));
 const count = Number(countArg ?? 20);
 const deadline = Date.now() + 60_000;
 
+const cpuUs = () => {
+  const c = process.cpuUsage();
+  return c.user + c.system;
+};
+
 function decoderFor(channel) {
   if (channel.encoding === "json") {
     const text = new TextDecoder();
@@ -32,7 +37,11 @@ function decoderFor(channel) {
   if (channel.encoding !== "protobuf") throw new Error(`${channel.topic}: unexpected encoding ${channel.encoding}`);
   const set = descriptor.FileDescriptorSet.decode(Buffer.from(channel.schema, "base64"));
   const type = protobuf.Root.fromDescriptor(set).lookupType(channel.schemaName);
-  return (bytes) => type.toObject(type.decode(bytes), { longs: Number, enums: Number, defaults: true });
+  const decode = (bytes) => type.toObject(type.decode(bytes), { longs: Number, enums: Number, defaults: true });
+  // protobufjs generates a type's decoder on its first use: do it now, while subscribing, as a
+  // viewer parses a channel's schema when it is advertised, not at its first message.
+  decode(new Uint8Array(0));
+  return decode;
 }
 
 function connect() {
@@ -46,10 +55,12 @@ function connect() {
   const counts = {};
   let advertised = [];
   let done = false;
+  // When the viewer got the channels and its first message, ms since the wall-clock epoch.
+  const timing = {};
   const finish = (extra = {}) => {
     if (done) return;
     done = true;
-    writeFileSync(outPath, JSON.stringify({ mode, advertised, messages: got, counts, ...extra }));
+    writeFileSync(outPath, JSON.stringify({ mode, advertised, messages: got, counts, timing, cpu_us: cpuUs(), ...extra }));
     client.close();
     process.exit(0);
   };
@@ -63,6 +74,8 @@ function connect() {
     }
   });
   client.on("advertise", (channels) => {
+    timing.advertised_ms ??= Date.now();
+    timing.advertised_cpu_us ??= cpuUs();
     advertised = advertised.concat(channels.map((c) => ({ topic: c.topic, encoding: c.encoding, schemaName: c.schemaName })));
     for (const c of channels) {
       if (!wanted.has(c.topic)) continue;
@@ -70,6 +83,7 @@ function connect() {
       subs.set(id, { topic: c.topic, decode: decoderFor(c) });
       got[c.topic] = [];
     }
+    timing.subscribed_ms = Date.now();
     if (mode === "stall" && subs.size > 0) {
       // Frozen: the kernel's receive buffer fills, then the server's send buffer and queue.
       ws._socket.pause();
@@ -79,6 +93,8 @@ function connect() {
   client.on("message", ({ subscriptionId, timestamp, data }) => {
     const sub = subs.get(subscriptionId);
     if (!sub) return;
+    timing.first_message_ms ??= Date.now();
+    timing.first_message_cpu_us ??= cpuUs();
     if (mode === "drain") {
       sub.decode(new Uint8Array(data.buffer, data.byteOffset, data.byteLength));
       counts[sub.topic] = (counts[sub.topic] ?? 0) + 1;

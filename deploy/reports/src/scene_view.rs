@@ -1,6 +1,6 @@
 //! `resmon scene RUN.mcap [--tick T] [--robot R] [--out PNG]`: the top view of a recording's 3D
 //! scene at one tick, drawn from its scene channels alone (`/scene/team`, robot R's
-//! `/scene/robot_R/delta_disk` placed by `/tf`): what Foxglove's 3D panel shows from above with
+//! `/scene/sensors` and robot R's `/scene/robot_R/delta_disk`, placed by `/tf`): what Foxglove's 3D panel shows from above with
 //! the layout, for a machine with no viewer. Every primitive is drawn as the scene gives it
 //! (cylinders and spheres as discs, triangles filled, lines, texts); z is dropped.
 
@@ -49,6 +49,7 @@ pub enum SceneViewError {
 struct TickScene {
     tick: u64,
     team: SceneUpdate,
+    sensors: Option<SceneUpdate>,
     disk: Option<SceneUpdate>,
     transforms: Option<FrameTransforms>,
 }
@@ -59,7 +60,7 @@ fn read_tick(path: &Path, bytes: &[u8], tick: Option<u64>, robot: usize) -> Resu
     // Ticks by log time, from the metrics; then the newest of each channel at or before it.
     let mut ticks: Vec<(u64, u64)> = Vec::new();
     let mut team = Vec::new();
-    let (mut disks, mut tfs) = (Vec::new(), Vec::new());
+    let (mut disks, mut tfs, mut sensors) = (Vec::new(), Vec::new(), Vec::new());
     for m in mcap::MessageStream::new(bytes).map_err(|e| bad(e.to_string()))? {
         let m = m.map_err(|e| bad(e.to_string()))?;
         match m.channel.topic.as_str() {
@@ -69,6 +70,7 @@ fn read_tick(path: &Path, bytes: &[u8], tick: Option<u64>, robot: usize) -> Resu
             }
             "/scene/team" => team.push((m.log_time, m.data.into_owned())),
             "/tf" => tfs.push((m.log_time, m.data.into_owned())),
+            "/scene/sensors" => sensors.push((m.log_time, m.data.into_owned())),
             t if t == disk_topic => disks.push((m.log_time, m.data.into_owned())),
             _ => {}
         }
@@ -95,9 +97,10 @@ fn read_tick(path: &Path, bytes: &[u8], tick: Option<u64>, robot: usize) -> Resu
         }
     }
     let team = team_now;
+    let sensors = newest(&sensors).map(|d| SceneUpdate::decode(d.as_slice())).transpose().map_err(|e| bad(format!("/scene/sensors: {e}")))?;
     let disk = newest(&disks).map(|d| SceneUpdate::decode(d.as_slice())).transpose().map_err(|e| bad(format!("{disk_topic}: {e}")))?;
     let transforms = newest(&tfs).map(|d| FrameTransforms::decode(d.as_slice())).transpose().map_err(|e| bad(format!("/tf: {e}")))?;
-    Ok(TickScene { tick, team, disk, transforms })
+    Ok(TickScene { tick, team, sensors, disk, transforms })
 }
 
 fn rgba(c: Option<&SceneColor>) -> RGBAColor {
@@ -134,7 +137,16 @@ impl Frame2 {
     }
 }
 
-fn draw_entity<DB: DrawingBackend>(chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>, e: &SceneEntity, frame: Frame2, px_per_m: f64) -> Result<(), String> {
+/// Which primitives of an entity to draw: the filled ones (cylinders, triangles), the marks on
+/// top (lines, arrows, spheres, texts), or both.
+#[derive(Clone, Copy, PartialEq)]
+enum Parts {
+    Fills,
+    Marks,
+    All,
+}
+
+fn draw_entity<DB: DrawingBackend>(chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>, e: &SceneEntity, frame: Frame2, px_per_m: f64, parts: Parts) -> Result<(), String> {
     let de = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     // Cylinders and spheres are discs seen from above (a sphere at least 2 px, to stay visible).
     let disc = |chart: &mut ChartContext<'_, DB, _>, pose, size: Option<&Vector3>, color, min_px: f64| {
@@ -142,14 +154,21 @@ fn draw_entity<DB: DrawingBackend>(chart: &mut ChartContext<'_, DB, Cartesian2d<
         let r = size.map_or(0.0, |s| s.x / 2.0);
         chart.draw_series(std::iter::once(Circle::new((f.x, f.y), (r * px_per_m).round().max(min_px) as i32, rgba(color).filled()))).map(drop).map_err(de)
     };
-    for c in &e.cylinders {
-        disc(chart, c.pose.as_ref(), c.size.as_ref(), c.color.as_ref(), 1.0)?;
-    }
-    for t in &e.triangles {
-        let f = frame.then(Frame2::of_pose(t.pose.as_ref()));
-        for tri in t.points.chunks_exact(3) {
-            chart.draw_series(std::iter::once(Polygon::new(tri.iter().map(|p| f.apply(p)).collect::<Vec<_>>(), rgba(t.color.as_ref()).filled()))).map_err(de)?;
+    if parts != Parts::Marks {
+        for c in &e.cylinders {
+            disc(chart, c.pose.as_ref(), c.size.as_ref(), c.color.as_ref(), 1.0)?;
         }
+        for t in &e.triangles {
+            let f = frame.then(Frame2::of_pose(t.pose.as_ref()));
+            // Indexed when it has indices (three per triangle), else three points per triangle.
+            let corners: Vec<&Point3> = if t.indices.is_empty() { t.points.iter().collect() } else { t.indices.iter().filter_map(|&k| t.points.get(k as usize)).collect() };
+            for tri in corners.chunks_exact(3) {
+                chart.draw_series(std::iter::once(Polygon::new(tri.iter().map(|p| f.apply(p)).collect::<Vec<_>>(), rgba(t.color.as_ref()).filled()))).map_err(de)?;
+            }
+        }
+    }
+    if parts == Parts::Fills {
+        return Ok(());
     }
     for l in &e.lines {
         let f = frame.then(Frame2::of_pose(l.pose.as_ref()));
@@ -206,20 +225,31 @@ fn draw<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, scen
     let mut chart = ChartBuilder::on(area).caption(title, (FONT, 26)).margin(16).x_label_area_size(BOTTOM - 16).y_label_area_size(LEFT - 16).build_cartesian_2d(x0..x1, y0..y1).map_err(|e| e.to_string())?;
     chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").label_style((FONT, 16)).light_line_style(RGBAColor(0, 0, 0, 0.05)).draw().map_err(|e| e.to_string())?;
     let px_per_m = (SCENE_VIEW_WIDTH - LEFT - RIGHT) as f64 / (x1 - x0);
-    // The Δ-disk lies in the robot's frame; `/tf` places it.
+    // The Δ-disk and the pies lie in their robot's frame; `/tf` places them.
+    let frame_of = |child: &str| scene.transforms.as_ref().and_then(|t| t.transforms.iter().find(|f| f.child_frame_id == child)).map(|f| Frame2::of_pose(Some(&Pose { position: f.translation, orientation: f.rotation }))).unwrap_or(Frame2::WORLD);
     if let Some(disk) = &scene.disk {
-        let child = format!("robot_{robot}");
-        let frame = scene.transforms.as_ref().and_then(|t| t.transforms.iter().find(|f| f.child_frame_id == child)).map(|f| Frame2::of_pose(Some(&Pose { position: f.translation, orientation: f.rotation }))).unwrap_or(Frame2::WORLD);
+        let frame = frame_of(&format!("robot_{robot}"));
         for e in &disk.entities {
-            draw_entity(&mut chart, e, frame, px_per_m)?;
+            draw_entity(&mut chart, e, frame, px_per_m, Parts::All)?;
         }
     }
-    // Edges and the arena under the robots, drones on top.
-    let order = |e: &SceneEntity| if e.id.starts_with("drone/") { 2 } else if e.id.starts_with("robot/") { 1 } else { 0 };
-    let mut entities: Vec<&SceneEntity> = scene.team.entities.iter().collect();
-    entities.sort_by_key(|e| order(e));
-    for e in entities {
-        draw_entity(&mut chart, e, Frame2::WORLD, px_per_m)?;
+    // Edges and the arena under the robots, the pies on their bodies under their heading and
+    // id, drones on top.
+    let of_kind = |prefix: &'static str| scene.team.entities.iter().filter(move |e| e.id.starts_with(prefix));
+    for e in scene.team.entities.iter().filter(|e| !e.id.starts_with("drone/") && !e.id.starts_with("robot/")) {
+        draw_entity(&mut chart, e, Frame2::WORLD, px_per_m, Parts::All)?;
+    }
+    for e in of_kind("robot/") {
+        draw_entity(&mut chart, e, Frame2::WORLD, px_per_m, Parts::Fills)?;
+    }
+    for e in scene.sensors.iter().flat_map(|u| &u.entities) {
+        draw_entity(&mut chart, e, frame_of(&e.frame_id), px_per_m, Parts::All)?;
+    }
+    for e in of_kind("robot/") {
+        draw_entity(&mut chart, e, Frame2::WORLD, px_per_m, Parts::Marks)?;
+    }
+    for e in of_kind("drone/") {
+        draw_entity(&mut chart, e, Frame2::WORLD, px_per_m, Parts::All)?;
     }
     Ok(())
 }
@@ -237,4 +267,54 @@ pub fn run(args: &SceneArgs) -> Result<String, SceneViewError> {
     draw(&root, &scene, args.robot, &title).map_err(fail)?;
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(format!("{}: the scene of tick {}", out.display(), scene.tick))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use foxglove::messages::{FrameTransform, LinePrimitive, Quaternion, TriangleListPrimitive};
+
+    const PIE: [u8; 3] = [10, 200, 30];
+
+    /// A scene of one robot frame at `robot_x` with a pie (an indexed fan of two triangles) in it,
+    /// and an arena line that fixes the view.
+    fn scene(robot_x: f64) -> TickScene {
+        let p = |x: f64, y: f64| Point3 { x, y, z: 0.0 };
+        let arena = LinePrimitive { r#type: line_primitive::Type::LineLoop as i32, thickness: 0.01, points: vec![p(-1.0, -1.0), p(1.0, -1.0), p(1.0, 1.0), p(-1.0, 1.0)], ..Default::default() };
+        let team = SceneUpdate { deletions: vec![], entities: vec![SceneEntity { id: "arena".into(), lines: vec![arena], ..Default::default() }] };
+        let c = |v: u8| v as f64 / 255.0;
+        let fan = TriangleListPrimitive { points: vec![p(0.0, 0.0), p(0.1, 0.0), p(0.0, 0.1), p(-0.1, 0.0)], indices: vec![0, 1, 2, 0, 2, 3], color: Some(SceneColor { r: c(PIE[0]), g: c(PIE[1]), b: c(PIE[2]), a: 1.0 }), ..Default::default() };
+        let sensors = SceneUpdate { deletions: vec![], entities: vec![SceneEntity { id: "sensors/1".into(), frame_id: "robot_1".into(), frame_locked: true, triangles: vec![fan], ..Default::default() }] };
+        let tf = FrameTransform { child_frame_id: "robot_1".into(), translation: Some(Vector3 { x: robot_x, y: 0.0, z: 0.0 }), rotation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }), ..Default::default() };
+        TickScene { tick: 0, team, sensors: Some(sensors), disk: None, transforms: Some(FrameTransforms { transforms: vec![tf] }) }
+    }
+
+    /// The pie's pixels: how many, and their mean column.
+    fn pie_pixels(scene: &TickScene) -> (usize, f64) {
+        let (w, h) = size(view(scene));
+        let mut buf = vec![0u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            register_fonts();
+            draw(&root, scene, 1, "test").unwrap();
+            root.present().unwrap();
+        }
+        let cols: Vec<usize> = buf.chunks_exact(3).enumerate().filter(|(_, px)| *px == PIE).map(|(k, _)| k % w as usize).collect();
+        (cols.len(), cols.iter().sum::<usize>() as f64 / cols.len().max(1) as f64)
+    }
+
+    #[test]
+    fn an_indexed_pie_is_filled_where_its_robots_frame_puts_it() {
+        let (at_0, x_0) = pie_pixels(&scene(0.0));
+        let (at_half, x_half) = pie_pixels(&scene(0.5));
+        // The fan's two triangles cover 2 × 0.1²/2 m², at px_per_m² pixels a square metre (within
+        // 10 %: the rasterised edges).
+        let ((x0, x1), _) = view(&scene(0.0));
+        let px_per_m = (SCENE_VIEW_WIDTH - LEFT - RIGHT) as f64 / (x1 - x0);
+        let area = 0.5 * 0.1 * 0.1 * 2.0 * px_per_m * px_per_m;
+        assert!((at_0 as f64 - area).abs() < 0.1 * area, "{at_0} pixels, a triangle fan of {area:.0}");
+        // Rasterised at another sub-pixel offset: a few edge pixels differ.
+        assert!((at_0 as f64 - at_half as f64).abs() < 0.05 * area, "{at_0} and {at_half} pixels");
+        assert!((x_half - x_0 - 0.5 * px_per_m).abs() < 1.0, "moved by {} px, /tf by {} px", x_half - x_0, 0.5 * px_per_m);
+    }
 }

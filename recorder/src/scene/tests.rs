@@ -37,6 +37,10 @@ fn team_at(out: &[(String, SceneMessage)], tick: u64) -> SceneUpdate {
     SceneUpdate::decode(m.data.as_slice()).expect("a SceneUpdate")
 }
 
+fn sensors_at(out: &[(String, SceneMessage)], tick: u64) -> Option<SceneUpdate> {
+    out.iter().find(|(t, m)| t == "/scene/sensors" && m.tick == tick).map(|(_, m)| SceneUpdate::decode(m.data.as_slice()).expect("a SceneUpdate"))
+}
+
 fn entity<'a>(u: &'a SceneUpdate, id: &str) -> &'a SceneEntity {
     u.entities.iter().find(|e| e.id == id).unwrap_or_else(|| panic!("no entity {id}"))
 }
@@ -110,11 +114,23 @@ fn poses_sensors_and_metrics_are_the_messages_of_the_tick() {
     let p = s.initial_poses()[2];
     let pos = r3.cylinders[0].pose.as_ref().unwrap().position.as_ref().unwrap();
     assert!((pos.x - (p[0] + 0.05)).abs() < 1e-12 && (pos.y - p[1]).abs() < 1e-12);
-    assert_eq!(r3.triangles.len(), 3, "one sector per sensor it started with");
+    assert_eq!(meta(r3, "healthy_sensors"), "2,5");
+    let pies = sensors_at(&out, 5).expect("the first tick draws the pies");
+    let pie = entity(&pies, "sensors/3");
+    assert_eq!((pie.frame_id.as_str(), pie.frame_locked), ("robot_3", true), "the pie follows the robot");
+    assert_eq!(pie.triangles.len(), 3, "one sector per sensor it started with");
     let grey = rgba(FAILED_SENSOR_RGB, 1.0);
-    let colours: Vec<bool> = r3.triangles.iter().map(|t| t.color.as_ref() == Some(&grey)).collect();
+    let colours: Vec<bool> = pie.triangles.iter().map(|t| t.color.as_ref() == Some(&grey)).collect();
     assert_eq!(colours, vec![false, true, false], "sensor 3 greyed");
-    assert_eq!(r3.triangles[0].color, Some(rgba(sensor_rgb(1), 1.0)), "sensor 2 in its colour");
+    assert_eq!(pie.triangles[0].color, Some(rgba(sensor_rgb(1), 1.0)), "sensor 2 in its colour");
+    // Each sector is a fan of triangles over the disc of the robot's body.
+    let sector = &pie.triangles[1];
+    assert_eq!(sector.indices.len(), 3 * PIE_STEPS);
+    assert!(sector.indices.iter().all(|&k| (k as usize) < sector.points.len()));
+    let angles: Vec<f64> = sector.points[1..].iter().map(|p| p.y.atan2(p.x).rem_euclid(2.0 * std::f64::consts::PI)).collect();
+    let third = 2.0 * std::f64::consts::PI / 3.0;
+    assert!((angles[0] - third).abs() < 1e-12 && (angles[PIE_STEPS] - 2.0 * third).abs() < 1e-12, "the second of three sectors: {angles:?}");
+    assert!(sector.points[1..].iter().all(|p| (p.x.hypot(p.y) - ROBOT_RADIUS).abs() < 1e-12));
     assert_eq!(entity(&team, "drone/1").spheres[0].pose.as_ref().unwrap().position.as_ref().unwrap().z, s.initial_state[2]);
 
     let (_, m) = out.iter().find(|(t, _)| t == "/scene/metrics").unwrap();
@@ -128,6 +144,30 @@ fn poses_sensors_and_metrics_are_the_messages_of_the_tick() {
     let est = PosesInFrame::decode(m.data.as_slice()).unwrap();
     assert_eq!(est.poses.len(), 5);
     assert!(!out.iter().any(|(t, _)| t == "/scene/robot_2/estimate"), "robot 2 sent no estimate");
+}
+
+#[test]
+fn the_pies_go_out_when_a_sensor_fails_and_with_what_changes_rarely() {
+    let s = scenario();
+    let mut b = SceneBuilder::new(&s);
+    let all: Vec<usize> = (1..=9).collect();
+    let initial = |i: usize| s.file.robots[i - 1].sensors.clone();
+    let ticks = 0..=STATIC_EVERY_TICKS + 1;
+    for tick in ticks.clone() {
+        b.handle(&world(&s, tick, &all));
+        for i in 1..=9 {
+            // Robot 7 loses its sensor 4 at tick 10.
+            let healthy = if i == 7 && tick >= 10 { initial(7).into_iter().filter(|&k| k != 4).collect() } else { initial(i) };
+            b.handle(&status(i, tick, &healthy, &[], vec![]));
+        }
+    }
+    let out = drain(&mut b);
+    let sent: Vec<u64> = ticks.filter(|&t| sensors_at(&out, t).is_some()).collect();
+    assert_eq!(sent, vec![0, 10, STATIC_EVERY_TICKS], "the first tick, the failure, the periodic send");
+    let pies = sensors_at(&out, 10).unwrap();
+    assert_eq!(pies.entities.len(), 9, "every robot's pie in each message");
+    assert_eq!(meta(entity(&pies, "sensors/7"), "healthy_sensors"), ids(&initial(7).into_iter().filter(|&k| k != 4).collect::<Vec<_>>()));
+    assert!(team_at(&out, 10).entities.iter().all(|e| e.triangles.is_empty()), "no pie in the per-tick team");
 }
 
 #[test]
@@ -180,7 +220,7 @@ fn fault_reports_and_decisions_are_log_lines() {
 fn every_channel_has_a_schema_and_the_sensor_colours_are_distinct() {
     let s = scenario();
     let b = SceneBuilder::new(&s);
-    assert_eq!(b.channels().len(), 6 + 2 * 9);
+    assert_eq!(b.channels().len(), 7 + 2 * 9);
     for c in b.channels() {
         assert!(!c.schema.data.is_empty(), "{}", c.topic);
         assert_eq!(c.message_encoding, if c.topic == "/scene/metrics" { "json" } else { "protobuf" });
