@@ -79,6 +79,23 @@ pub fn layout(robots: usize, selected: usize) -> Value {
     })
 }
 
+/// The channels a viewer showing [`layout`] subscribes to: the 3D panel's visible topics and the
+/// transforms (`/tf`) that place them, and the topics the plots, the phase and the log read.
+pub fn subscribed_topics(robots: usize, selected: usize) -> Vec<String> {
+    let l = layout(robots, selected);
+    let panels = &l["configById"];
+    let mut topics = std::collections::BTreeSet::from([SceneTopic::Transforms.topic()]);
+    if let Some(t) = panels["3D!resmon-scene"]["topics"].as_object() {
+        topics.extend(t.iter().filter(|(_, c)| c["visible"] == true).map(|(k, _)| k.clone()));
+    }
+    for panel in panels.as_object().into_iter().flat_map(|p| p.values()) {
+        // A message path is the topic, then the field (`/scene/metrics.robots[0].error`).
+        let paths = panel["paths"].as_array().into_iter().flatten().filter_map(|p| p["value"].as_str());
+        topics.extend(paths.chain(panel["topicToRender"].as_str()).filter_map(|p| p.split('.').next()).map(str::to_string));
+    }
+    topics.into_iter().collect()
+}
+
 /// The layout as the file holds it.
 pub fn layout_text(robots: usize, selected: usize) -> String {
     serde_json::to_string_pretty(&layout(robots, selected)).expect("a JSON value serialises") + "\n"
@@ -103,5 +120,7 @@ mod tests {
         assert_eq!(topics["/scene/robot_1/delta_disk"]["visible"], true);
         assert_eq!(topics["/scene/robot_2/delta_disk"]["visible"], false);
         assert_eq!(topics["/scene/sensors"]["visible"], true, "the pies are part of the team");
+        let subscribed = subscribed_topics(3, 0);
+        assert_eq!(subscribed, ["/scene/events", "/scene/metrics", "/scene/robot_1/delta_disk", "/scene/robot_1/estimate", "/scene/sensors", "/scene/team", "/scene/drones", "/tf"].map(String::from).into_iter().collect::<std::collections::BTreeSet<_>>().into_iter().collect::<Vec<_>>());
     }
 }

@@ -55,7 +55,8 @@ function connect() {
   const counts = {};
   let advertised = [];
   let done = false;
-  // When the viewer got the channels and its first message, ms since the wall-clock epoch.
+  // When the viewer got the channels and its first message (ms since the wall-clock epoch), its
+  // CPU time then (µs), and the first message's log time (simulated time: which tick it saw first).
   const timing = {};
   const finish = (extra = {}) => {
     if (done) return;
@@ -95,6 +96,7 @@ function connect() {
     if (!sub) return;
     timing.first_message_ms ??= Date.now();
     timing.first_message_cpu_us ??= cpuUs();
+    timing.first_log_time_ns ??= Number(timestamp);
     if (mode === "drain") {
       sub.decode(new Uint8Array(data.buffer, data.byteOffset, data.byteLength));
       counts[sub.topic] = (counts[sub.topic] ?? 0) + 1;

@@ -113,14 +113,28 @@ fn the_recording_holds_the_scene_and_a_live_viewer_sees_it_while_a_stalled_one_h
     let _stalled_client = client(&stalled, "stall", "/scene/team,/scene/robots,/tf,/scene/metrics,/scene/events,/scene/drones");
     let mut viewer = client(&collected, "collect", topics);
     let addr = format!("127.0.0.1:{port}");
-    run_paper(&live, &["--foxglove", &addr]);
+    // With the loop at a real-time priority where this machine allows it (root: CI), as a lab
+    // would run it beside a viewer; the lockstep run is the same either way.
+    let rt = supervisor::scheduling::check_rt_priority(5).is_ok();
+    let mut args = vec!["--foxglove", addr.as_str()];
+    if rt {
+        args.extend(["--rt-priority", "5"]);
+    }
+    run_paper(&live, &args);
     let status = viewer.0.wait().expect("the viewer ends");
     assert!(status.success(), "the live viewer failed");
 
     // The stalled viewer was subscribed during the run, and the run is the one without viewers.
     let st = common::read_json(&stalled);
     assert!(st["subscribed"].as_array().is_some_and(|t| t.len() == 6), "the stalled viewer never subscribed: {st}");
-    assert_eq!(std::fs::read(live.join("timeseries.csv")).unwrap(), std::fs::read(plain.join("timeseries.csv")).unwrap(), "viewers changed the lockstep run");
+    assert_eq!(std::fs::read(live.join("timeseries.csv")).unwrap(), std::fs::read(plain.join("timeseries.csv")).unwrap(), "viewers (or the real-time priority) changed the lockstep run");
+    if rt {
+        let log = |name: &str| std::fs::read_to_string(live.join(format!("logs/{name}.log"))).unwrap();
+        for p in ["world", "agent-1", "agent-9", "base_station"] {
+            assert!(log(p).contains("(SCHED_FIFO 5)"), "{p} did not run at the real-time priority:\n{}", log(p));
+        }
+        assert!(!log("recorder").contains("SCHED_FIFO"), "the recorder and its live server stay at normal priority");
+    }
     let live_summary = common::read_json(&live.join("summary.json"));
     assert_eq!(live_summary["recorder_dropped"], 0, "the recorder dropped messages with viewers connected");
     assert_eq!(live_summary["deadline_misses"], 0);
@@ -135,6 +149,9 @@ fn the_recording_holds_the_scene_and_a_live_viewer_sees_it_while_a_stalled_one_h
     let dt = s.file.team.time_step;
     let tick_of = |m: &Value| (m["log_time_ns"].as_f64().unwrap() / 1e9 / dt).round() as u64;
     let n = s.robot_count();
+    for topic in ["/scene/robots", "/scene/metrics", "/tf"] {
+        assert!(got["messages"][topic].as_array().is_some_and(|m| !m.is_empty()), "the viewer got no {topic}");
+    }
     for m in got["messages"]["/scene/robots"].as_array().unwrap() {
         let tick = tick_of(m);
         let poses = m["message"]["poses"].as_array().unwrap();
@@ -157,7 +174,9 @@ fn the_recording_holds_the_scene_and_a_live_viewer_sees_it_while_a_stalled_one_h
         }
     }
     let team = got["messages"]["/scene/team"].as_array().unwrap();
-    assert_eq!(team.len(), 30);
+    // Up to the 30 asked for: a channel goes out at about 30 messages a second of wall-clock
+    // time, and a lockstep run can be over in about a second.
+    assert!((1..=30).contains(&team.len()), "{} /scene/team messages", team.len());
     let robots_drawn = team[0]["message"]["entities"].as_array().unwrap().iter().filter(|e| e["id"].as_str().unwrap().starts_with("robot/")).count();
     assert_eq!(robots_drawn, n);
 }
@@ -178,4 +197,10 @@ fn a_busy_port_or_a_bad_address_is_refused_before_anything_starts() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(err.contains("invalid value 'localhost' for '--foxglove"), "{err}");
+
+    for bad in ["0", "100"] {
+        let o = Command::new(binary("resmon")).args(["run", "--quiet", "--rt-priority", bad]).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(&format!("invalid value '{bad}' for '--rt-priority")) && err.contains("1..=99"), "{err}");
+    }
 }

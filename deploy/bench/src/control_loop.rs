@@ -342,7 +342,7 @@ impl Sampler {
     }
 }
 
-fn read_stats(run_dir: &Path, process: &str) -> Result<ProcessStats, BenchError> {
+pub(crate) fn read_stats(run_dir: &Path, process: &str) -> Result<ProcessStats, BenchError> {
     let path = data_path(run_dir, &format!("{process}.stats.json"));
     let text = std::fs::read_to_string(&path).map_err(BenchError::io(format!("cannot read {}", path.display())))?;
     serde_json::from_str(&text).map_err(|e| BenchError::Missing(format!("{}: {e}", path.display())))
@@ -416,6 +416,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         hosts: hosts.map(Path::to_path_buf),
         faults: None,
         foxglove: None,
+        rt_priority: None,
     };
     let result = hosts::run(&args);
     let sampled = sampler.finish();

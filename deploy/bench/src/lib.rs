@@ -8,6 +8,8 @@
 //! - [`control_loop`]: the whole process set in lockstep for N robots (ticks/s, tick latency, CPU
 //!   per agent and tick, peak memory, shared memory), realtime at 30 Hz (CPU share of an agent),
 //!   and in-process timings of the pieces of one tick.
+//! - [`viewer`]: the lockstep paper run with a live Foxglove viewer connected (decoding, stalled,
+//!   at idle priority) beside the same run without one.
 //!
 //! Targets are printed beside the figures, never asserted. Every run isolates itself under a
 //! unique iceoryx2 prefix, kills its peer processes on drop and removes its shared-memory files.
@@ -18,13 +20,15 @@ pub mod ipc;
 mod plot;
 pub mod stats;
 pub mod sys;
+pub mod viewer;
 
 pub use control_loop::LoopBenchArgs;
 pub use ipc::IpcBenchArgs;
+pub use viewer::ViewerBenchArgs;
 
 use std::path::{Path, PathBuf};
 
-/// Default output directory of both benchmarks.
+/// Default output directory of the benchmarks.
 pub const DEFAULT_OUT_DIR: &str = "bench-results";
 
 /// `resmon bench …`.
@@ -34,6 +38,8 @@ pub enum BenchCommand {
     Ipc(IpcBenchArgs),
     /// The full control loop for N = 9, 16, 32, 64 robots: ticks/s, tick latency, CPU, memory, and the pieces of a tick.
     Loop(LoopBenchArgs),
+    /// The lockstep paper run with a live Foxglove viewer connected, beside the same run without one.
+    Viewer(ViewerBenchArgs),
 }
 
 /// A benchmark that could not produce its figures.
@@ -88,6 +94,7 @@ pub fn run(cmd: &BenchCommand) -> Result<String, BenchError> {
     match cmd {
         BenchCommand::Ipc(args) => ipc::run(args).map(|r| r.table),
         BenchCommand::Loop(args) => control_loop::run(args).map(|r| r.table),
+        BenchCommand::Viewer(args) => viewer::run(args).map(|r| r.table),
     }
 }
 

@@ -3,7 +3,7 @@
 //! behind in shared memory. Needs process_sim, robot_agent and base_station built in the same
 //! profile as this test (`cargo build --workspace --bins`).
 
-use bench::{control_loop, ipc, IpcBenchArgs, LoopBenchArgs};
+use bench::{control_loop, ipc, viewer, IpcBenchArgs, LoopBenchArgs, ViewerBenchArgs};
 
 // The `cargo bench` targets, compiled here so that `cargo test` notices when they stop building
 // (CI does not build benches: that is a second, optimised build of every dependency).
@@ -27,7 +27,7 @@ fn bin_dir_of(exe: &str) -> PathBuf {
 /// (`b<tag>r<pid>x…`, see `PrefixGuard`).
 fn leftover_files() -> Vec<PathBuf> {
     let pid = std::process::id();
-    let ours: Vec<String> = ["ipc", "loop", "pieces"].iter().map(|t| format!("rsm.b{t}r{pid}x")).collect();
+    let ours: Vec<String> = ["ipc", "loop", "pieces", "viewer"].iter().map(|t| format!("rsm.b{t}r{pid}x")).collect();
     let mut found = Vec::new();
     let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
     while let Some(dir) = stack.pop() {
@@ -202,5 +202,35 @@ fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
     let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-paper.toml")), ..args };
     let e = control_loop::run(&with_hosts).unwrap_err().to_string();
     assert!(e.contains("--spin-us") && e.contains("--hosts"), "{e}");
+    assert_eq!(leftover_files(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn quick_viewer_benchmark_produces_every_figure() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    // The viewer client of the repository, installed by scripts/setup-test-clients.sh.
+    let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(viewer::CLIENT_SCRIPT);
+    let args = ViewerBenchArgs { quick: true, rounds: None, out: Some(out.path().to_path_buf()), client: Some(client), bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))) };
+    let report = viewer::run(&args).unwrap_or_else(|e| panic!("bench viewer --quick failed: {e}"));
+    println!("{}", report.table);
+
+    assert_eq!(report.rows.iter().map(|r| r.viewer).collect::<Vec<_>>(), viewer::Viewer::variants(true).0);
+    for r in &report.rows {
+        assert!(r.ticks_per_s.is_finite() && r.ticks_per_s > 0.0 && r.time_ratio.is_finite() && r.recorder_cpu_ms > 0.0, "{r:?}");
+    }
+    let of = |v| report.rows.iter().find(|r| r.viewer == v).unwrap();
+    assert_eq!(of(viewer::Viewer::None).time_ratio, 1.0);
+    // The decoding viewer got messages, from its first tick on, and its CPU was measured; the
+    // stalled one read nothing.
+    let layout = of(viewer::Viewer::Layout);
+    assert!(layout.viewer_messages.is_some_and(|m| m > 0) && layout.first_tick_seen.is_some() && layout.viewer_loop_cpu_ms.is_some_and(f64::is_finite), "{layout:?}");
+    assert!(of(viewer::Viewer::Stalled).viewer_messages.is_none_or(|m| m == 0));
+    let stalled: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("viewer-stalled-1.json")).unwrap()).unwrap();
+    assert!(stalled["subscribed"].as_array().is_some_and(|t| !t.is_empty()), "the stalled viewer never subscribed: {stalled}");
+    let csv = std::fs::read_to_string(out.path().join("viewer.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some(viewer::CSV_HEADER));
+    assert_eq!(csv.lines().count(), 1 + viewer::Viewer::variants(true).0.len(), "{csv}");
+    assert!(report.table.contains("machine:") && report.table.contains("≤ 1.10"), "{}", report.table);
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }

@@ -60,6 +60,12 @@ pub struct RunArgs {
     /// recorder) on this address; open `ws://ADDR:PORT` with RUN_DIR/resmon-layout.json.
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = recorder::live::DEFAULT_ADDR, conflicts_with = "hosts")]
     pub foxglove: Option<SocketAddr>,
+    /// Run the world, the agents and the base station at this SCHED_FIFO priority (1–99), as
+    /// robot stacks run their control loops: other work on the machine (a viewer, a build) no
+    /// longer delays their wake-ups. The recorder and its live server stay at normal priority.
+    /// Needs root (CAP_SYS_NICE) or an RLIMIT_RTPRIO of at least the priority.
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(1..=supervisor::scheduling::MAX_RT_PRIORITY as i64), conflicts_with = "hosts")]
+    pub rt_priority: Option<u8>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +90,8 @@ pub enum RunError {
     CpuLatency(#[from] supervisor::cpu_latency::CpuLatencyError),
     #[error("--foxglove {addr}: {message}")]
     Foxglove { addr: SocketAddr, message: String },
+    #[error("--rt-priority: {0}")]
+    RtPriority(#[from] supervisor::scheduling::RtPriorityError),
 }
 
 /// Whether the live scene's address can be served: checked before anything starts.
@@ -96,6 +104,14 @@ pub fn serve_scene(specs: &mut [supervisor::launch::ProcessSpec], addr: SocketAd
     let recorder = specs.iter_mut().find(|p| p.name == runtime::records::RECORDER_PROCESS).ok_or(RunError::Foxglove { addr, message: "the launch file has no recorder process to serve the scene".into() })?;
     recorder.args.extend(["--foxglove".to_string(), addr.to_string()]);
     Ok(())
+}
+
+/// Gives every process but the recorder (which writes files and serves viewers) the real-time
+/// priority `priority`.
+pub fn run_at_rt_priority(specs: &mut [supervisor::launch::ProcessSpec], priority: u8) {
+    for p in specs.iter_mut().filter(|p| p.name != runtime::records::RECORDER_PROCESS) {
+        p.rt_priority = Some(priority);
+    }
 }
 
 /// A run prefix unique on this host: pid and clock.
@@ -168,6 +184,9 @@ pub fn run_on_this_host(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> 
     if let Some(addr) = args.foxglove {
         check_scene_address(addr)?;
     }
+    if let Some(p) = args.rt_priority {
+        supervisor::scheduling::check_rt_priority(p)?;
+    }
     let launch = match &args.launch {
         Some(p) => LaunchFile::load(p)?,
         None => LaunchFile::from_toml_str(DEFAULT_LAUNCH_TOML)?,
@@ -186,6 +205,9 @@ pub fn run_on_this_host(args: &RunArgs) -> Result<(Summary, PathBuf), RunError> 
     let mut specs = launch.expand(&vars, &ids)?;
     if let Some(addr) = args.foxglove {
         serve_scene(&mut specs, addr)?;
+    }
+    if let Some(p) = args.rt_priority {
+        run_at_rt_priority(&mut specs, p);
     }
     let bin_dir = resolve_bin_dir(args.bin_dir.as_deref());
     install_signal_handlers()?;

@@ -231,6 +231,9 @@ pub struct ProcessSpec {
     /// launch file: it is for processes the runtime adds itself, such as a host's zenoh link
     /// tunnel, which reads its iceoryx2 config from `./config/iceoryx2.toml`.
     pub cwd: Option<PathBuf>,
+    /// Run at this `SCHED_FIFO` priority ([`crate::scheduling`]); normal scheduling when `None`.
+    /// Not settable from a launch file: `resmon run --rt-priority` sets it.
+    pub rt_priority: Option<u8>,
 }
 
 impl ProcessSpec {
@@ -252,6 +255,7 @@ impl ProcessSpec {
             liveness_timeout: None,
             critical: true,
             cwd: None,
+            rt_priority: None,
         }
     }
 
@@ -645,6 +649,7 @@ fn instantiate(
         liveness_timeout: durations.liveness_timeout,
         critical: t.critical.unwrap_or(t.for_each.is_none()),
         cwd: None,
+        rt_priority: None,
     })
 }
 

@@ -1089,9 +1089,10 @@ fn spawn_child(p: &Managed, parent: u32) -> io::Result<Child> {
         .create(true)
         .append(true)
         .open(&p.log_file)?;
+    let scheduling = p.spec.rt_priority.map(|r| format!(" (SCHED_FIFO {r})")).unwrap_or_default();
     writeln!(
         log,
-        "==== resmon supervisor: start #{} of `{}`: {} {}",
+        "==== resmon supervisor: start #{} of `{}`{scheduling}: {} {}",
         p.starts + 1,
         p.spec.name,
         p.program.display(),
@@ -1112,8 +1113,9 @@ fn spawn_child(p: &Managed, parent: u32) -> io::Result<Child> {
     if let Some(dir) = &p.spec.cwd {
         command.current_dir(dir);
     }
+    let rt_priority = p.spec.rt_priority;
     // SAFETY: the closure runs between fork and exec and only makes async-signal-safe calls
-    // (prctl, getppid) and builds an error without allocating.
+    // (prctl, getppid, sched_setscheduler) and builds an error without allocating.
     #[cfg(target_os = "linux")]
     unsafe {
         command.pre_exec(move || {
@@ -1123,6 +1125,9 @@ fn spawn_child(p: &Managed, parent: u32) -> io::Result<Child> {
             // The parent may have died before prctl took effect.
             if libc::getppid() as u32 != parent {
                 return Err(io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            if let Some(priority) = rt_priority {
+                crate::scheduling::set_fifo(priority)?;
             }
             Ok(())
         });

@@ -665,3 +665,23 @@ fn a_launch_file_drives_the_supervisor() {
         vec![true, false, false]
     );
 }
+
+#[test]
+fn a_process_given_a_real_time_priority_runs_at_it_and_the_others_do_not() {
+    if let Err(e) = supervisor::scheduling::check_rt_priority(3) {
+        // Only root or a process with an RLIMIT_RTPRIO may; CI runs as root.
+        eprintln!("skipped: {e}");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut fifo = sleeper("fifo");
+    fifo.rt_priority = Some(3);
+    let mut handle = start(dir.path(), vec![fifo, sleeper("normal")]);
+    wait(&handle, "both running", all_running(&["fifo", "normal"]));
+    let of = |name| supervisor::scheduling::scheduling_of(handle.pid(name).unwrap()).unwrap();
+    assert_eq!(of("fifo"), (libc::SCHED_FIFO, 3));
+    assert_eq!(of("normal"), (libc::SCHED_OTHER, 0));
+    handle.shutdown().unwrap();
+    let log = std::fs::read_to_string(dir.path().join("logs/fifo.log")).unwrap();
+    assert!(log.contains("start #1 of `fifo` (SCHED_FIFO 3)"), "{log}");
+}
