@@ -47,6 +47,10 @@ pub struct ViewerBenchArgs {
     /// Rounds; each runs every variant once (default 10, quick 1).
     #[arg(long)]
     pub rounds: Option<usize>,
+    /// The variants to run, comma-separated (default all; quick: none, stalled, layout, rt-none,
+    /// rt-layout). A variant's baseline (none, or rt-none) is added when missing.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub variants: Vec<Viewer>,
     /// Output directory for viewer.csv and the runs.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -60,7 +64,7 @@ pub struct ViewerBenchArgs {
 }
 
 /// What is connected to the run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Viewer {
     /// No `--foxglove`.
     None,
@@ -71,12 +75,15 @@ pub enum Viewer {
     /// Decodes every message of the channels the layout shows.
     Layout,
     /// The same at `SCHED_IDLE`.
+    #[value(name = "layout-idle")]
     LayoutIdle,
     /// Decodes every message of every channel.
     All,
     /// No server, the loop at [`RT_PRIORITY`].
+    #[value(name = "rt-none")]
     RtNone,
     /// The `layout` viewer, the loop at [`RT_PRIORITY`].
+    #[value(name = "rt-layout")]
     RtLayout,
 }
 
@@ -87,9 +94,19 @@ impl Viewer {
     /// The variants a run measures: without the `rt-` ones when this process may not use a
     /// real-time priority (the reason is returned).
     pub fn variants(quick: bool) -> (Vec<Viewer>, Option<String>) {
-        let all: &[Viewer] = if quick { &Self::QUICK } else { &Self::FULL };
+        Self::chosen(&[], quick)
+    }
+
+    /// [`Self::variants`] restricted to `chosen` (all when empty), with their baselines, in the
+    /// order of [`Self::FULL`].
+    pub fn chosen(chosen: &[Viewer], quick: bool) -> (Vec<Viewer>, Option<String>) {
+        let all: Vec<Viewer> = if chosen.is_empty() {
+            if quick { Self::QUICK.to_vec() } else { Self::FULL.to_vec() }
+        } else {
+            Self::FULL.iter().copied().filter(|v| chosen.iter().any(|c| c == v || c.baseline() == *v)).collect()
+        };
         match supervisor::scheduling::check_rt_priority(RT_PRIORITY) {
-            Ok(()) => (all.to_vec(), None),
+            Ok(()) => (all, None),
             Err(e) => (all.iter().copied().filter(|v| !v.rt()).collect(), Some(e.to_string())),
         }
     }
@@ -174,7 +191,7 @@ pub fn run(args: &ViewerBenchArgs) -> Result<ViewerReport, BenchError> {
     let scenario = team_model::embedded::load_scenario(None)?;
     let all_topics: Vec<String> = recorder::scene::SceneBuilder::new(&scenario).channels().iter().map(|c| c.topic.clone()).collect();
     let layout_topics = recorder::layout::subscribed_topics(scenario.robot_count(), LAYOUT_ROBOT - 1);
-    let (variants, no_rt) = Viewer::variants(args.quick);
+    let (variants, no_rt) = Viewer::chosen(&args.variants, args.quick);
     let variants = variants.as_slice();
     let rounds = args.rounds.unwrap_or(if args.quick { QUICK_ROUNDS } else { ROUNDS });
     if rounds == 0 {
@@ -427,6 +444,10 @@ mod tests {
         assert!(layout.contains("825 (800–850)"), "{layout}");
         let mut round = [row(1, Viewer::None, 1000.0, 0.0), row(1, Viewer::RtNone, 1250.0, 0.0), row(1, Viewer::RtLayout, 1000.0, 0.0), row(1, Viewer::Layout, 500.0, 0.0)];
         compare_with_baselines(&mut round);
+        // A chosen variant brings its baseline; rt- variants need the permission.
+        let (chosen, no_rt) = Viewer::chosen(&[Viewer::RtLayout, Viewer::Stalled], false);
+        let expected_variants: &[Viewer] = if no_rt.is_none() { &[Viewer::None, Viewer::Stalled, Viewer::RtNone, Viewer::RtLayout] } else { &[Viewer::None, Viewer::Stalled] };
+        assert_eq!(chosen, expected_variants);
         let expected = [1.0, 0.8, 1.25, 2.0];
         // Quotients of loop times (1050 / ticks/s): equal to the ratio within rounding.
         assert!(round.iter().zip(expected).all(|(r, e)| (r.time_ratio - e).abs() < 1e-12), "rt-layout against rt-none, the others against none: {round:?}");

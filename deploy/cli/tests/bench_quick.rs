@@ -211,7 +211,7 @@ fn quick_viewer_benchmark_produces_every_figure() {
     let out = tempfile::tempdir().unwrap();
     // The viewer client of the repository, installed by scripts/setup-test-clients.sh.
     let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(viewer::CLIENT_SCRIPT);
-    let args = ViewerBenchArgs { quick: true, rounds: None, out: Some(out.path().to_path_buf()), client: Some(client), bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))) };
+    let args = ViewerBenchArgs { quick: true, rounds: None, variants: Vec::new(), out: Some(out.path().to_path_buf()), client: Some(client), bin_dir: Some(bin_dir_of(env!("CARGO_BIN_EXE_resmon"))) };
     let report = viewer::run(&args).unwrap_or_else(|e| panic!("bench viewer --quick failed: {e}"));
     println!("{}", report.table);
 
