@@ -97,6 +97,10 @@ pub struct LoopBenchArgs {
     /// 50 µs); 0 makes every wait block at once, the runtime's behaviour before spinning.
     #[arg(long, value_name = "MICROSECONDS", conflicts_with = "hosts", value_parser = clap::value_parser!(u64).range(0..=runtime::shell::MAX_SPIN_US))]
     pub spin_us: Option<u64>,
+    /// Run the single-host runs with `resmon run --rt-priority P` (world, agents and base
+    /// station at SCHED_FIFO P; root or RLIMIT_RTPRIO).
+    #[arg(long, value_name = "PRIORITY", conflicts_with = "hosts", value_parser = clap::value_parser!(u8).range(1..=supervisor::scheduling::MAX_RT_PRIORITY as i64))]
+    pub rt_priority: Option<u8>,
 }
 
 /// Peak memory of one run.
@@ -188,6 +192,12 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     if args.spin_us.is_some() && args.hosts.is_some() {
         return Err(BenchError::Argument("--spin-us applies to single-host runs only; it cannot be combined with --hosts".into()));
     }
+    if let Some(p) = args.rt_priority {
+        if args.hosts.is_some() {
+            return Err(BenchError::Argument("--rt-priority applies to single-host runs only; it cannot be combined with --hosts".into()));
+        }
+        supervisor::scheduling::check_rt_priority(p).map_err(|e| BenchError::Argument(format!("--rt-priority: {e}")))?;
+    }
     let bin_dir = super::binary_dir(args.bin_dir.as_deref(), "robot_agent")?;
     for needed in ["process_sim", "base_station"] {
         if !bin_dir.join(needed).exists() {
@@ -206,8 +216,8 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         robots.push(n);
     }
     let single_host = match args.spin_us {
-        Some(spin_us) => Placement::Launch(spin_launch_file(&out_dir, spin_us)?),
-        None => Placement::Default,
+        Some(spin_us) => Placement::Launch(spin_launch_file(&out_dir, spin_us)?, args.rt_priority),
+        None => Placement::Default(args.rt_priority),
     };
     for &n in &robots {
         let scenario = generated_scenario(n, ticks)?;
@@ -242,9 +252,10 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         None => format!("{} µs (the processes' default)", runtime::shell::DEFAULT_SPIN_US),
     };
     table.push_str(&format!(
-        "\n{}\nOPENBLAS_NUM_THREADS={}\nwaits spin before blocking (single host): {spin}\n\n",
+        "\n{}\nOPENBLAS_NUM_THREADS={}\nwaits spin before blocking (single host): {spin}\nscheduling (single host): {}\n\n",
         supervisor::cpu_latency::describe(latency.as_ref()),
-        std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into())
+        std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+        args.rt_priority.map_or("normal (SCHED_OTHER)".to_string(), |p| format!("world, agents and base station at SCHED_FIFO {p} (--rt-priority)"))
     ));
     table.push_str(&render(&rows, &pieces));
     table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));
@@ -362,10 +373,10 @@ fn layout_team_size(layout: &Path) -> Result<usize, BenchError> {
 
 /// Where and how a run's processes are launched.
 enum Placement {
-    /// The embedded launch file, on this host.
-    Default,
-    /// This launch file, on this host.
-    Launch(PathBuf),
+    /// The embedded launch file, on this host (at this real-time priority, if any).
+    Default(Option<u8>),
+    /// This launch file, on this host (at this real-time priority, if any).
+    Launch(PathBuf, Option<u8>),
     /// Across the simulated hosts of this layout.
     Hosts(PathBuf),
 }
@@ -387,8 +398,12 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         _ => None,
     };
     let launch = match placement {
-        Placement::Launch(file) => Some(file.clone()),
+        Placement::Launch(file, _) => Some(file.clone()),
         _ => None,
+    };
+    let rt_priority = match placement {
+        Placement::Default(p) | Placement::Launch(_, p) => *p,
+        Placement::Hosts(_) => None,
     };
     let label = match (mode, hosts.is_some()) {
         (Mode::Lockstep, false) => "lockstep",
@@ -416,7 +431,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         hosts: hosts.map(Path::to_path_buf),
         faults: None,
         foxglove: None,
-        rt_priority: None,
+        rt_priority,
     };
     let result = hosts::run(&args);
     let sampled = sampler.finish();

@@ -22,6 +22,7 @@ fn main() -> ExitCode {
             // The multi-host rows need root for network namespaces: `resmon bench loop --hosts`.
             hosts: None,
             spin_us: None,
+            rt_priority: None,
         };
         control_loop::run(&args).map(|report| report.table)
     })

@@ -117,6 +117,7 @@ fn quick_loop_benchmark_produces_every_figure() {
         cpu_latency: Default::default(),
         hosts: Some(layout),
         spin_us: None,
+        rt_priority: None,
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --quick failed: {e}"));
     println!("{}", report.table);
@@ -184,6 +185,7 @@ fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
         cpu_latency: Default::default(),
         hosts: None,
         spin_us: Some(0),
+        rt_priority: None,
     };
     let report = control_loop::run(&args).unwrap_or_else(|e| panic!("bench loop --spin-us 0 failed: {e}"));
     assert!(report.table.contains("waits spin before blocking (single host): 0 µs (--spin-us)"), "{}", report.table);
@@ -197,6 +199,20 @@ fn a_loop_benchmark_with_a_spin_launches_every_process_with_it() {
     // Every process took the argument: each ran its ticks and wrote its stats.
     for process in ["world", "base_station", "agent-1", "agent-2", "agent-3"] {
         assert!(out.path().join(format!("run-lockstep-3/data/{process}.stats.json")).is_file(), "{process}");
+    }
+
+    // At a real-time priority (where this machine allows one: root in CI) the loop's processes
+    // run at it and the recorder does not.
+    if supervisor::scheduling::check_rt_priority(7).is_ok() {
+        let rt_out = tempfile::tempdir().unwrap();
+        let rt = LoopBenchArgs { out: Some(rt_out.path().to_path_buf()), spin_us: None, rt_priority: Some(7), ..args.clone() };
+        let report = control_loop::run(&rt).unwrap_or_else(|e| panic!("bench loop --rt-priority 7 failed: {e}"));
+        assert!(report.table.contains("at SCHED_FIFO 7 (--rt-priority)"), "{}", report.table);
+        let log = |p: &str| std::fs::read_to_string(rt_out.path().join(format!("run-lockstep-3/logs/{p}.log"))).unwrap();
+        for p in ["world", "base_station", "agent-1", "agent-3"] {
+            assert!(log(p).contains("(SCHED_FIFO 7)"), "{p}: {}", log(p));
+        }
+        assert!(!log("recorder").contains("SCHED_FIFO"));
     }
 
     let with_hosts = LoopBenchArgs { hosts: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-paper.toml")), ..args };
