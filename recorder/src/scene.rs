@@ -460,8 +460,10 @@ impl SceneBuilder {
             let Some(p) = poses[i] else { continue };
             let status = f.statuses[i].as_ref().or(self.latest[i].as_ref());
             let alive = world.alive.contains(&(i + 1));
-            entities.push(self.robot_entity(ts, i, p, status, alive));
-            pies[i] = Some(status.map(|s| s.healthy_sensors.clone()).unwrap_or_else(|| self.layout.initial_sensors[i].clone()));
+            // Without a status yet, the sensors it started with.
+            let healthy = status.map_or_else(|| self.layout.initial_sensors[i].clone(), |s| s.healthy_sensors.clone());
+            entities.push(self.robot_entity(ts, i, p, status, &healthy, alive));
+            pies[i] = Some(healthy);
         }
         for (k, &p) in drones.iter().enumerate() {
             let sphere = SpherePrimitive { pose: Some(pose(p, 0.0)), size: Some(Vector3 { x: DRONE_DIAMETER, y: DRONE_DIAMETER, z: DRONE_DIAMETER }), color: Some(rgba([20, 20, 20], 0.9)) };
@@ -535,7 +537,7 @@ impl SceneBuilder {
         self.push_raw(SceneTopic::Metrics, tick, data);
     }
 
-    fn robot_entity(&self, ts: Timestamp, i: usize, [x, y, heading]: [f64; 3], status: Option<&AgentStatusJson>, alive: bool) -> SceneEntity {
+    fn robot_entity(&self, ts: Timestamp, i: usize, [x, y, heading]: [f64; 3], status: Option<&AgentStatusJson>, healthy: &[usize], alive: bool) -> SceneEntity {
         let body_rgb = if alive { robot_rgb(i) } else { FAILED_SENSOR_RGB };
         let body = CylinderPrimitive {
             pose: Some(pose([x, y, ROBOT_HEIGHT / 2.0], heading)),
@@ -546,7 +548,6 @@ impl SceneBuilder {
         };
         let arrow = ArrowPrimitive { pose: Some(pose([x, y, ROBOT_HEIGHT], heading)), shaft_length: 0.08, shaft_diameter: 0.012, head_length: 0.03, head_diameter: 0.03, color: Some(rgba([30, 30, 30], 1.0)) };
         let sensors = &self.layout.initial_sensors[i];
-        let healthy: &[usize] = status.map(|s| s.healthy_sensors.as_slice()).unwrap_or(sensors);
         let label = TextPrimitive { pose: Some(pose([x, y, ROBOT_HEIGHT + 0.06], 0.0)), billboard: true, font_size: 14.0, scale_invariant: true, color: Some(rgba([0, 0, 0], 1.0)), text: (i + 1).to_string() };
         let meta = [
             ("robot", (i + 1).to_string()),

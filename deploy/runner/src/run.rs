@@ -60,7 +60,8 @@ pub struct RunArgs {
     /// recorder) on this address; open `ws://ADDR:PORT` with RUN_DIR/resmon-layout.json.
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = recorder::live::DEFAULT_ADDR, conflicts_with = "hosts")]
     pub foxglove: Option<SocketAddr>,
-    /// Run the world, the agents and the base station at this SCHED_FIFO priority (1–99), as
+    /// Run every process but the recorder (in the default launch file: the world, the agents,
+    /// the base station) at this SCHED_FIFO priority (1–99), as
     /// robot stacks run their control loops: other work on the machine (a viewer, a build) no
     /// longer delays their wake-ups. The recorder and its live server stay at normal priority.
     /// Needs root (CAP_SYS_NICE) or an RLIMIT_RTPRIO of at least the priority.
