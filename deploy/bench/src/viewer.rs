@@ -147,6 +147,11 @@ impl Viewer {
         }
     }
 
+    /// Whether the run serves the scene (`--foxglove`).
+    fn serves(self) -> bool {
+        !matches!(self, Viewer::None | Viewer::RtNone)
+    }
+
     /// The client's mode and whether it subscribes to every channel (else the layout's).
     fn client(self) -> Option<(&'static str, bool)> {
         match self {
@@ -300,7 +305,7 @@ fn run_one(out_dir: &Path, bin_dir: &Path, client: &Path, round: usize, viewer: 
     let _ = std::fs::remove_dir_all(&run_dir);
     let client_out = out_dir.join(format!("viewer-{}-{round}.json", viewer.label()));
     let _ = std::fs::remove_file(&client_out);
-    let addr = (viewer != Viewer::None).then(free_port).transpose()?.map(|port| SocketAddr::from((Ipv4Addr::LOCALHOST, port)));
+    let addr = viewer.serves().then(free_port).transpose()?.map(|port| SocketAddr::from((Ipv4Addr::LOCALHOST, port)));
     let process = match (viewer.client(), addr) {
         (Some((mode, _)), Some(addr)) => {
             let p = ClientProcess::start(client, &format!("ws://{addr}"), &client_out, mode, topics, viewer == Viewer::LayoutIdle)?;
@@ -448,6 +453,8 @@ mod tests {
         let (chosen, no_rt) = Viewer::chosen(&[Viewer::RtLayout, Viewer::Stalled], false);
         let expected_variants: &[Viewer] = if no_rt.is_none() { &[Viewer::None, Viewer::Stalled, Viewer::RtNone, Viewer::RtLayout] } else { &[Viewer::None, Viewer::Stalled] };
         assert_eq!(chosen, expected_variants);
+        assert!(!Viewer::None.serves() && !Viewer::RtNone.serves(), "a baseline runs without the server");
+        assert!(Viewer::FULL.iter().filter(|v| v.serves()).all(|v| v.baseline() != *v));
         let expected = [1.0, 0.8, 1.25, 2.0];
         // Quotients of loop times (1050 / ticks/s): equal to the ratio within rounding.
         assert!(round.iter().zip(expected).all(|(r, e)| (r.time_ratio - e).abs() < 1e-12), "rt-layout against rt-none, the others against none: {round:?}");

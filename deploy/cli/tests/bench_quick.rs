@@ -244,6 +244,12 @@ fn quick_viewer_benchmark_produces_every_figure() {
     assert!(of(viewer::Viewer::Stalled).viewer_messages.is_none_or(|m| m == 0));
     let stalled: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("viewer-stalled-1.json")).unwrap()).unwrap();
     assert!(stalled["subscribed"].as_array().is_some_and(|t| !t.is_empty()), "the stalled viewer never subscribed: {stalled}");
+    // Only the runs with a viewer serve the scene: their recorder got --foxglove.
+    for r in &report.rows {
+        let log = std::fs::read_to_string(out.path().join(format!("run-{}-1/logs/recorder.log", r.viewer.label()))).unwrap();
+        let serves = !matches!(r.viewer, viewer::Viewer::None | viewer::Viewer::RtNone);
+        assert_eq!(log.contains("--foxglove"), serves, "{}: {log}", r.viewer.label());
+    }
     let csv = std::fs::read_to_string(out.path().join("viewer.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some(viewer::CSV_HEADER));
     assert_eq!(csv.lines().count(), 1 + viewer::Viewer::variants(true).0.len(), "{csv}");
