@@ -51,7 +51,8 @@ pub struct ViewerBenchArgs {
     /// rt-layout). A variant's baseline (none, or rt-none) is added when missing.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub variants: Vec<Viewer>,
-    /// Output directory for viewer.csv and the runs.
+    /// Output directory for viewer.csv, what each viewer reported, and the first round's run
+    /// directories (later rounds' are removed once read: a run with its recording is ~14 MB).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// The viewer client (default: tests/clients/live_client.mjs of the repository holding this
@@ -213,7 +214,11 @@ pub fn run(args: &ViewerBenchArgs) -> Result<ViewerReport, BenchError> {
                 Some((_, true)) => &all_topics,
                 _ => &layout_topics,
             };
-            of_round.push(run_one(&out_dir, &bin_dir, &client, round, viewer, topics, scenario.file.team.time_step)?);
+            let row = run_one(&out_dir, &bin_dir, &client, round, viewer, topics, scenario.file.team.time_step)?;
+            if round > 1 {
+                let _ = std::fs::remove_dir_all(run_dir(&out_dir, viewer, round));
+            }
+            of_round.push(row);
         }
         compare_with_baselines(&mut of_round);
         of_round.sort_by_key(|r| variants.iter().position(|v| *v == r.viewer));
@@ -300,8 +305,12 @@ impl Drop for ClientProcess {
     }
 }
 
+fn run_dir(out_dir: &Path, viewer: Viewer, round: usize) -> PathBuf {
+    out_dir.join(format!("run-{}-{round}", viewer.label()))
+}
+
 fn run_one(out_dir: &Path, bin_dir: &Path, client: &Path, round: usize, viewer: Viewer, topics: &[String], time_step_s: f64) -> Result<ViewerRow, BenchError> {
-    let run_dir = out_dir.join(format!("run-{}-{round}", viewer.label()));
+    let run_dir = run_dir(out_dir, viewer, round);
     let _ = std::fs::remove_dir_all(&run_dir);
     let client_out = out_dir.join(format!("viewer-{}-{round}.json", viewer.label()));
     let _ = std::fs::remove_file(&client_out);
