@@ -92,14 +92,9 @@ impl Viewer {
     pub const FULL: [Viewer; 8] = [Viewer::None, Viewer::Server, Viewer::Stalled, Viewer::Layout, Viewer::LayoutIdle, Viewer::All, Viewer::RtNone, Viewer::RtLayout];
     pub const QUICK: [Viewer; 5] = [Viewer::None, Viewer::Stalled, Viewer::Layout, Viewer::RtNone, Viewer::RtLayout];
 
-    /// The variants a run measures: without the `rt-` ones when this process may not use a
-    /// real-time priority (the reason is returned).
-    pub fn variants(quick: bool) -> (Vec<Viewer>, Option<String>) {
-        Self::chosen(&[], quick)
-    }
-
-    /// [`Self::variants`] restricted to `chosen` (all when empty), with their baselines, in the
-    /// order of [`Self::FULL`].
+    /// The variants a run measures: `chosen` with their baselines, in the order of
+    /// [`Self::FULL`] (when empty: all, or [`Self::QUICK`]), without the `rt-` ones when this
+    /// process may not use a real-time priority (the reason is returned).
     pub fn chosen(chosen: &[Viewer], quick: bool) -> (Vec<Viewer>, Option<String>) {
         let all: Vec<Viewer> = if chosen.is_empty() {
             if quick { Self::QUICK.to_vec() } else { Self::FULL.to_vec() }

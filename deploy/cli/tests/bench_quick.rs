@@ -231,7 +231,7 @@ fn quick_viewer_benchmark_produces_every_figure() {
     let report = viewer::run(&args).unwrap_or_else(|e| panic!("bench viewer --quick failed: {e}"));
     println!("{}", report.table);
 
-    assert_eq!(report.rows.iter().map(|r| r.viewer).collect::<Vec<_>>(), viewer::Viewer::variants(true).0);
+    assert_eq!(report.rows.iter().map(|r| r.viewer).collect::<Vec<_>>(), viewer::Viewer::chosen(&[], true).0);
     for r in &report.rows {
         assert!(r.ticks_per_s.is_finite() && r.ticks_per_s > 0.0 && r.time_ratio.is_finite() && r.recorder_cpu_ms > 0.0, "{r:?}");
     }
@@ -252,7 +252,7 @@ fn quick_viewer_benchmark_produces_every_figure() {
     }
     let csv = std::fs::read_to_string(out.path().join("viewer.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some(viewer::CSV_HEADER));
-    assert_eq!(csv.lines().count(), 1 + viewer::Viewer::variants(true).0.len(), "{csv}");
+    assert_eq!(csv.lines().count(), 1 + viewer::Viewer::chosen(&[], true).0.len(), "{csv}");
     assert!(report.table.contains("machine:") && report.table.contains("≤ 1.10"), "{}", report.table);
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
 }
