@@ -2,7 +2,7 @@
 //! sequence word and the payload per direction.
 //!
 //! - `shm_floor` (poll): the receiver spins on the other side's sequence word. For payloads up to
-//!   56 B word and payload share one cache line, so a round trip is two cache-line transfers:
+//!   48 B word and payload share one cache line, so a round trip is two cache-line transfers:
 //!   the hardware's floor for any shared-memory transport.
 //! - `wake_floor` (block): the receiver sleeps in FUTEX_WAIT on that word and the sender calls
 //!   FUTEX_WAKE after every message: one syscall each way on each side, the kernel's floor for
@@ -18,8 +18,9 @@ use std::time::Instant;
 /// Each direction starts on its own pair of cache lines (the adjacent-line prefetcher pulls
 /// lines in pairs), so the two directions never share one.
 const DIRECTION_ALIGN: usize = 128;
-/// The payload follows the sequence word at this offset (its alignment: the wire types need 8).
-const PAYLOAD_OFFSET: usize = 8;
+/// The payload follows the sequence word at this offset, which is also its alignment: every
+/// payload type must divide it (the wire types' `u128` bitsets need 16).
+pub const PAYLOAD_OFFSET: usize = 16;
 
 /// Which way a message goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1149,6 +1149,19 @@ mod tests {
     }
 
     #[test]
+    fn every_payload_is_aligned_in_the_floor_region() {
+        for k in PayloadKind::ALL {
+            with_payload!(k, T => {
+                assert_eq!(crate::floor::PAYLOAD_OFFSET % std::mem::align_of::<T>(), 0, "{}", k.label());
+                let region = FloorRegion::create(std::mem::size_of::<T>()).expect("a floor region");
+                for d in [Direction::Ping, Direction::Pong] {
+                    assert!(region.payload_ptr(d).cast::<T>().is_aligned(), "{} {d:?}", k.label());
+                }
+            });
+        }
+    }
+
+    #[test]
     fn csv_has_the_documented_header_and_one_line_per_case() {
         let p = Percentiles::of(&[1.0, 2.0, 3.0]).unwrap();
         let row = |transport, wait, p50| IpcRow { transport, wait, payload: PayloadKind::Bytes1K, round_trip: Percentiles { p50, ..p }, one_way: p };
