@@ -18,7 +18,7 @@ pub fn bin_dir() -> PathBuf {
 /// Path of a workspace binary, with a clear message when it was not built.
 pub fn binary(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(p.exists(), "{} is missing: build the workspace's binaries first (`cargo build --release --workspace --bins`, which scripts/test.sh does)", p.display());
+    assert!(p.exists(), "{} is missing: build the workspace's binaries first (`cargo build --profile ci --workspace --bins`, which scripts/test.sh does)", p.display());
     p
 }
 
@@ -82,6 +82,26 @@ pub fn wait_for_ticks(out: &Path, ticks: usize, timeout: Duration) -> bool {
 /// Ticks the world of the run writing to `out` has recorded so far (0 before its first).
 pub fn world_ticks_so_far(out: &Path) -> usize {
     std::fs::read_to_string(out.join("data/world.jsonl")).map_or(0, |t| t.lines().count())
+}
+
+/// Ticks of the CI-sized chaos suites' runs: failures 1 and 2 (ticks 150 and 300) and the
+/// recovery after them.
+pub const CHAOS_CI_TICKS: i64 = 400;
+
+/// The embedded paper scenario ended after `ticks` ticks, with only the failures before then,
+/// written to `dir`: the CI-sized chaos suites' scenario. Their kills and faults fall in the
+/// first reconfiguration window (failure 1, tick 150); the full run's later failures exercise
+/// the same recovery again and only made the suites longer.
+pub fn paper_scenario_until(dir: &Path, ticks: i64) -> PathBuf {
+    let mut doc: toml::Table = team_model::embedded::PAPER.toml.parse().expect("the embedded paper scenario is TOML");
+    let team = doc.get_mut("team").and_then(toml::Value::as_table_mut).expect("[team]");
+    team.insert("ticks".into(), ticks.into());
+    let failures = doc.get_mut("failure").and_then(toml::Value::as_array_mut).expect("[[failure]]");
+    failures.retain(|f| f.get("tick").and_then(toml::Value::as_integer).is_some_and(|t| t < ticks));
+    assert!(!failures.is_empty(), "no failure before tick {ticks}");
+    let path = dir.join(format!("paper-until-{ticks}.toml"));
+    std::fs::write(&path, toml::to_string(&doc).expect("serialisable")).expect("write the scenario");
+    path
 }
 
 /// `resmon chaos` arguments as its command line would give them (its defaults, then `args`),

@@ -1,16 +1,18 @@
-//! The CI-sized chaos suite: the paper scenario in lockstep, 12 randomized agent kills inside
+//! The CI-sized chaos suite: the paper scenario's first ticks in lockstep
+//! ([`resmon_tests::CHAOS_CI_TICKS`]), 12 randomized agent kills inside
 //! reconfiguration windows, and one run of every other kind (two agents at once, an agent killed
 //! until its restart budget is exhausted, an agent stopped past the lost-robot grace period,
 //! the base station killed mid-plan and while fault reports arrive). Every run is checked against
 //! the undisturbed reference run by `chaos` (see its module docs for the assertions).
 
 use chaos::{self, KillKind};
-use resmon_tests::chaos_args;
+use resmon_tests::{chaos_args, paper_scenario_until, CHAOS_CI_TICKS};
 
 #[test]
 fn the_process_set_recovers_from_every_kill() {
     let out = tempfile::tempdir().expect("temp dir");
-    let args = chaos_args(out.path(), &["--runs", "12", "--per-kind", "1", "--seed", "2026", "--run-timeout-s", "300"]);
+    let scenario = paper_scenario_until(out.path(), CHAOS_CI_TICKS).display().to_string();
+    let args = chaos_args(out.path(), &[&scenario, "--runs", "12", "--per-kind", "1", "--seed", "2026", "--run-timeout-s", "300"]);
     let (outcomes, table) = chaos::run(&args).expect("the chaos campaign runs");
     println!("{table}");
     assert_eq!(outcomes.len(), 12 + KillKind::ALL.len() - 1);

@@ -2,10 +2,11 @@
 //! off shorter and longer than the lost-robot grace period, the base station's host cut off, a
 //! tunnel SIGKILLed, a robot host's every process SIGKILLed and started again, a flapping link)
 //! over the four simulated hosts of deploy/runner/launch/hosts-chaos.toml. Every run is checked
-//! by `chaos::hosts` (see its module docs); needs root and iproute2, as multi_host.rs does.
+//! by `chaos::hosts` (see its module docs); needs root and iproute2, as multi_host.rs does. The
+//! runs play the paper scenario's first ticks ([`resmon_tests::CHAOS_CI_TICKS`]).
 
 use chaos::HostFaultKind;
-use resmon_tests::{chaos_args, SweepNamespacesOnDrop};
+use resmon_tests::{chaos_args, paper_scenario_until, SweepNamespacesOnDrop, CHAOS_CI_TICKS};
 use std::path::Path;
 
 #[test]
@@ -14,7 +15,8 @@ fn every_link_and_host_fault_passes_its_invariants() {
     let out = tempfile::tempdir().expect("temp dir");
     let layout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/runner/launch/hosts-chaos.toml");
     let layout = layout.display().to_string();
-    let args = chaos_args(out.path(), &["--hosts", &layout, "--runs", "1", "--seed", "2026", "--run-timeout-s", "300"]);
+    let scenario = paper_scenario_until(out.path(), CHAOS_CI_TICKS).display().to_string();
+    let args = chaos_args(out.path(), &[&scenario, "--hosts", &layout, "--runs", "1", "--seed", "2026", "--run-timeout-s", "300"]);
     let campaign = chaos::run_campaign(&args).expect("the campaign runs");
     println!("{}", campaign.table);
     let csv = std::fs::read_to_string(out.path().join("chaos_hosts.csv")).expect("chaos_hosts.csv");
