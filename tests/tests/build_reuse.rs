@@ -1,7 +1,7 @@
-//! `scripts/test.sh` reuses what `scripts/main.sh` built only if cargo resolves the same features
-//! for every dependency in both selections; the workspace-hack crate (cargo-hakari) makes it so.
-//! A dependency change without `cargo hakari generate` shows up here as a crate whose features
-//! differ between the two.
+//! A release build of the whole workspace (the tunnel, the benchmarks) reuses what
+//! `scripts/main.sh` built only if cargo resolves the same features for every dependency in both
+//! selections; the workspace-hack crate (cargo-hakari) makes it so. A dependency change without
+//! `cargo hakari generate` shows up here as a crate whose features differ between the two.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -32,7 +32,7 @@ fn the_main_job_resolves_the_features_of_the_test_build() {
     let differing: Vec<&String> = built_by_main.iter().filter(|l| !built_by_tests.contains(*l)).collect();
     assert!(
         differing.is_empty(),
-        "these crates get other features in scripts/main.sh than in scripts/test.sh, so the tests would rebuild them (run `cargo hakari generate`):\n{differing:#?}"
+        "these crates get other features in scripts/main.sh than in a workspace build, which would rebuild them (run `cargo hakari generate`):\n{differing:#?}"
     );
     assert!(built_by_main.iter().any(|l| l.starts_with("workspace-hack ")), "the main job builds the workspace-hack crate");
 }
