@@ -10,7 +10,7 @@ use planner::bench::{run_planner_benchmark, Unit};
 mod planner_bench_target;
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --release")]
+#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --profile ci (scripts/test.sh) or --release")]
 fn quick_benchmark_produces_every_figure() {
     let table = run_planner_benchmark(true).expect("benchmark runs");
     assert!(!table.cpu.is_empty() && table.cores >= 1);

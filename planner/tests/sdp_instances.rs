@@ -60,7 +60,7 @@ fn paper_decisions_follow_the_exact_policy() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --release")]
+#[cfg_attr(debug_assertions, ignore = "paper-size SDP solves (n = 15) take minutes unoptimised: Clarabel's generic solver is instantiated in this crate; run with --profile ci (scripts/test.sh) or --release")]
 fn sdp_branch_and_bound_reproduces_the_first_paper_decision() {
     let (model, decisions) = paper_fault_instances().unwrap();
     let d = &decisions[0];
