@@ -89,9 +89,10 @@ pub fn world_ticks_so_far(out: &Path) -> usize {
 pub const CHAOS_CI_TICKS: i64 = 400;
 
 /// The embedded paper scenario ended after `ticks` ticks, with only the failures before then,
-/// written to `dir`: the CI-sized chaos suites' scenario. Their kills and faults fall in the
-/// first reconfiguration window (failure 1, tick 150); the full run's later failures exercise
-/// the same recovery again and only made the suites longer.
+/// written to `dir`: the CI-sized chaos suites' scenario. Their kills and faults are drawn in
+/// the reconfiguration windows of the reference run, so with failure 1 (tick 150, reconfigured)
+/// still in, every kind keeps a window; the full run's later failures exercise the same recovery
+/// again and only made the suites longer.
 pub fn paper_scenario_until(dir: &Path, ticks: i64) -> PathBuf {
     let mut doc: toml::Table = team_model::embedded::PAPER.toml.parse().expect("the embedded paper scenario is TOML");
     let team = doc.get_mut("team").and_then(toml::Value::as_table_mut).expect("[team]");
