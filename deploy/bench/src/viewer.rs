@@ -144,7 +144,7 @@ impl Viewer {
     }
 
     /// Whether the run serves the scene (`--foxglove`).
-    fn serves(self) -> bool {
+    pub fn serves(self) -> bool {
         !matches!(self, Viewer::None | Viewer::RtNone)
     }
 

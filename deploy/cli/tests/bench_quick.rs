@@ -247,8 +247,7 @@ fn quick_viewer_benchmark_produces_every_figure() {
     // Only the runs with a viewer serve the scene: their recorder got --foxglove.
     for r in &report.rows {
         let log = std::fs::read_to_string(out.path().join(format!("run-{}-1/logs/recorder.log", r.viewer.label()))).unwrap();
-        let serves = !matches!(r.viewer, viewer::Viewer::None | viewer::Viewer::RtNone);
-        assert_eq!(log.contains("--foxglove"), serves, "{}: {log}", r.viewer.label());
+        assert_eq!(log.contains("--foxglove"), r.viewer.serves(), "{}: {log}", r.viewer.label());
     }
     let csv = std::fs::read_to_string(out.path().join("viewer.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some(viewer::CSV_HEADER));
