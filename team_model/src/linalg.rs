@@ -58,10 +58,19 @@ pub fn symmetric_eigenvalues(m: &DMatrix<f64>) -> Vec<f64> {
 /// trace(M⁻¹) of a symmetric positive-definite matrix, via Cholesky (trace(M⁻¹) = ‖L⁻¹‖²_F);
 /// `None` when M is not numerically positive definite.
 pub fn trace_of_inverse(m: &DMatrix<f64>) -> Option<f64> {
-    let sym = (m + m.transpose()) * 0.5;
-    let chol = sym.cholesky()?;
     let n = m.nrows();
-    let l_inv = chol.l().solve_lower_triangular(&DMatrix::identity(n, n))?;
+    let sym = DMatrix::from_fn(n, n, |i, j| (m[(i, j)] + m[(j, i)]) * 0.5);
+    let chol = sym.cholesky()?;
+    let l = chol.l_dirty();
+    // Column j of L⁻¹ is zero above row j, so only its trailing system is solved: the steps a
+    // full forward substitution of e_j takes above row j only add signed zeros (same bits).
+    let mut l_inv = DMatrix::zeros(n, n);
+    for j in 0..n {
+        l_inv[(j, j)] = 1.0;
+        if !l.view_range(j.., j..).solve_lower_triangular_mut(&mut l_inv.view_range_mut(j.., j..=j)) {
+            return None;
+        }
+    }
     let t = l_inv.norm_squared();
     t.is_finite().then_some(t)
 }
@@ -100,6 +109,33 @@ mod tests {
         let direct = m.clone().try_inverse().unwrap().trace();
         let t = trace_of_inverse(&m).unwrap();
         assert!((t - direct).abs() <= 1e-12 * direct);
+    }
+
+    #[test]
+    fn trace_of_inverse_has_the_bits_of_the_full_triangular_solve() {
+        // The full forward substitution of the identity, as a reference for the trailing solves.
+        let full = |m: &DMatrix<f64>| {
+            let sym = (m + m.transpose()) * 0.5;
+            let l_inv = sym.cholesky()?.l().solve_lower_triangular(&DMatrix::identity(m.nrows(), m.nrows()))?;
+            Some(l_inv.norm_squared())
+        };
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for n in 1..=20 {
+            for _ in 0..5 {
+                let b = DMatrix::from_fn(n, n + 2, |_, _| next());
+                let m = &b * b.transpose() + DMatrix::from_fn(n, n, |i, j| if i == j { 1e-3 } else { 1e-9 * (i as f64 - j as f64) });
+                let fast = trace_of_inverse(&m).unwrap();
+                assert_eq!(fast.to_bits(), full(&m).unwrap().to_bits(), "n = {n}");
+                let direct = m.clone().try_inverse().unwrap().trace();
+                assert!((fast - direct).abs() <= 1e-9 * direct, "n = {n}: {fast} vs {direct}");
+            }
+        }
     }
 
     #[test]
