@@ -27,6 +27,12 @@
 //! partners bringing a sensor its neighbourhood lacks, and one edge serves two of them only if
 //! it joins two non-OHO robots that each bring the other such a sensor, so at least
 //! Σ_{unpaired} c_i + ⌈Σ_{paired} c_i / 2⌉ edges are needed.
+//!
+//! With one edge left at a node where every robot is OHO, the robot-by-robot bound lets two
+//! robots gain as if one edge joined each to its best partner; `one_edge_bound` bounds the best
+//! single edge instead (exact keys between robots without new partners, per-robot bounds only at
+//! the few robots with new partners) and prunes by it. The leaves below it (no edge left) are
+//! screened by their J' from the endpoints' cached changes before the full evaluation.
 
 use nalgebra::DMatrix;
 use std::collections::HashMap;
@@ -38,6 +44,11 @@ use team_model::{Graph, RobotSet, SensorSet, TeamModel};
 /// optimum is proven to this relative tolerance (far below the 1e-9 the tests demand) and ties
 /// between equally good sets are not explored.
 pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
+
+/// A last edge is evaluated in full unless its J' from the per-robot changes exceeds the
+/// threshold by this relative margin: the two sums differ only by rounding (≈ N·ε relative),
+/// so nothing the full bound would accept is skipped.
+const SCREEN_RELATIVE_MARGIN: f64 = 1e-9;
 
 /// The multiply-rotate hash of rustc (FxHash): the caches are keyed by small integers and sensor
 /// masks, for which SipHash's DoS resistance is not needed and its cost showed in profiles.
@@ -134,6 +145,17 @@ pub(crate) struct Evaluator<'a> {
     incident: Vec<Vec<usize>>,
     /// Candidate partners' sensor sets at each robot (with multiplicity).
     partner_masks: Vec<Vec<SensorSet>>,
+    /// The distinct candidate partners' sensor sets at each robot, ascending.
+    distinct_masks: Vec<Vec<SensorSet>>,
+    /// Per candidate (u, v): the change of trace(O_u⁻¹) and of trace(O_v⁻¹) when the edge alone
+    /// is added to the base graph (−∞ when that endpoint is not OHO in the base graph).
+    half: Vec<[f64; 2]>,
+    /// Per robot x: the least change N·ΔJ' that the partner of a candidate edge at x brings
+    /// alone (its own change of trace(O⁻¹) plus N·cost), over partners OHO in the base graph.
+    partner_change_min: Vec<f64>,
+    /// Per candidate (u, v): the position of Γ_v in `distinct_masks[u]` and of Γ_u in
+    /// `distinct_masks[v]`.
+    partner_slot: Vec<[usize; 2]>,
     /// Candidate edges at each robot whose both endpoints are not OHO in the base graph.
     blind_pairs: Vec<Vec<usize>>,
     robot_gramians: FastMap<SensorSet, DMatrix<f64>>,
@@ -184,6 +206,10 @@ impl<'a> Evaluator<'a> {
             key: Vec::new(),
             incident: vec![Vec::new(); n],
             partner_masks: vec![Vec::new(); n],
+            distinct_masks: vec![Vec::new(); n],
+            half: Vec::new(),
+            partner_change_min: vec![f64::INFINITY; n],
+            partner_slot: Vec::new(),
             blind_pairs: vec![Vec::new(); n],
             robot_gramians: FastMap::default(),
             values: vec![FastMap::default(); n],
@@ -212,26 +238,36 @@ impl<'a> Evaluator<'a> {
             }
         }
         ev.blind = ev.alive.iter().copied().filter(|&i| ev.base_value[i].is_infinite()).collect();
-        let mut keyed: Vec<(f64, (usize, usize), f64)> = candidates
+        let mut keyed: Vec<(f64, (usize, usize), f64, [f64; 2])> = candidates
             .iter()
             .map(|&(u, v)| {
                 let (u, v) = (u.min(v), u.max(v));
                 let c = edge_cost(u, v);
-                let key = if ev.base_value[u].is_finite() && ev.base_value[v].is_finite() {
+                if ev.base_value[u].is_finite() && ev.base_value[v].is_finite() {
                     let du = ev.value(u, &[gamma[v]]) - ev.base_value[u];
                     let dv = ev.value(v, &[gamma[u]]) - ev.base_value[v];
-                    du + dv + ev.alive_count as f64 * c
+                    (du + dv + ev.alive_count as f64 * c, (u, v), c, [du, dv])
                 } else {
-                    f64::NEG_INFINITY
-                };
-                (key, (u, v), c)
+                    (f64::NEG_INFINITY, (u, v), c, [f64::NEG_INFINITY; 2])
+                }
             })
             .collect();
         keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        for (idx, (key, (u, v), c)) in keyed.into_iter().enumerate() {
+        for &(_, (u, v), ..) in &keyed {
+            ev.distinct_masks[u].push(gamma[v]);
+            ev.distinct_masks[v].push(gamma[u]);
+        }
+        for masks in &mut ev.distinct_masks {
+            masks.sort_unstable();
+            masks.dedup();
+        }
+        for (idx, (key, (u, v), c, half)) in keyed.into_iter().enumerate() {
             ev.cand.push((u, v));
             ev.cost.push(c);
             ev.key.push(key);
+            ev.half.push(half);
+            let slot = |i: usize, p: SensorSet| ev.distinct_masks[i].binary_search(&p).expect("every partner's set is listed");
+            ev.partner_slot.push([slot(u, gamma[v]), slot(v, gamma[u])]);
             ev.incident[u].push(idx);
             ev.incident[v].push(idx);
             ev.partner_masks[u].push(gamma[v]);
@@ -239,6 +275,12 @@ impl<'a> Evaluator<'a> {
             if ev.base_value[u].is_infinite() && ev.base_value[v].is_infinite() {
                 ev.blind_pairs[u].push(idx);
                 ev.blind_pairs[v].push(idx);
+            }
+            let scaled_cost = ev.alive_count as f64 * c;
+            for (x, partner_half) in [(u, half[1]), (v, half[0])] {
+                if partner_half.is_finite() {
+                    ev.partner_change_min[x] = ev.partner_change_min[x].min(partner_half + scaled_cost);
+                }
             }
         }
         ev
@@ -431,6 +473,12 @@ pub(crate) struct Searcher<'e, 'a> {
     dp: [Vec<f64>; 2],
     /// Scratch list of `active` robots.
     active_scratch: Vec<usize>,
+    /// Scratch list for `touched_changes`.
+    touched_scratch: Vec<(f64, f64)>,
+    /// Scratch per-robot changes of trace(O⁻¹) by partner sensor set (`screen_last_edges`).
+    changes: Vec<Vec<f64>>,
+    /// Scratch sorted partner sets of one value lookup.
+    extra_scratch: Vec<SensorSet>,
     /// gainers[m]: untouched-at-the-root OHO robots that m + 1 new partners could improve
     /// (base − lb[1 + m] > 0), ascending.
     gainers: Vec<Vec<usize>>,
@@ -466,7 +514,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
             dist: 0.0,
             last_improvement: None,
         };
-        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new(), dp: [Vec::new(), Vec::new()], gainers, active_scratch: Vec::new() }
+        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new(), dp: [Vec::new(), Vec::new()], gainers, active_scratch: Vec::new(), changes: Vec::new(), extra_scratch: Vec::new(), touched_scratch: Vec::new() }
     }
 
     pub(crate) fn run(mut self) -> SearchResult {
@@ -785,7 +833,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         for (b, e) in children {
             if b.is_finite() && b < self.threshold() {
                 self.apply(e);
-                self.explore(b, remaining - 1);
+                if remaining != 2 || self.one_edge_bound() < self.threshold() {
+                    self.explore(b, remaining - 1);
+                }
                 self.undo(e);
             }
             self.set_forbidden(e, true);
@@ -806,6 +856,11 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let mut touched: Vec<usize> = self.st.added.iter().flat_map(|&e| [self.ev.cand[e].0, self.ev.cand[e].1]).collect();
         touched.sort_unstable();
         touched.dedup();
+        let mut changes = std::mem::take(&mut self.touched_scratch);
+        if remaining == 2 {
+            self.touched_changes(&mut changes);
+        }
+        let known = changes.len();
         for e in start..self.ev.cand.len() {
             let (u, v) = self.ev.cand[e];
             if !self.allowed(e) || !self.st.extra[u].is_empty() || !self.st.extra[v].is_empty() {
@@ -815,11 +870,18 @@ impl<'e, 'a> Searcher<'e, 'a> {
             if current + self.ev.key[e] / n - rest / n >= self.threshold() {
                 break;
             }
+            if remaining == 2 && !self.last_edge_may_follow(e, current, &mut changes, known) {
+                continue;
+            }
             self.try_improvement(e, remaining);
         }
+        self.touched_scratch = changes;
         let mut touched_edges: Vec<usize> = touched.iter().flat_map(|&i| self.ev.incident[i].iter().copied()).filter(|&e| e >= start).collect();
         touched_edges.sort_unstable();
         touched_edges.dedup();
+        if remaining == 1 {
+            touched_edges = self.screen_last_edges(&touched, touched_edges, current);
+        }
         for e in touched_edges {
             if self.allowed(e) {
                 self.try_improvement(e, remaining);
@@ -828,16 +890,136 @@ impl<'e, 'a> Searcher<'e, 'a> {
         self.st.last_improvement = saved_last;
     }
 
+    /// With two edges left, whether `one_edge_bound` of the child adding untouched edge e could be
+    /// below the threshold, from the child's J' (current plus e's key) and the touched robots'
+    /// changes (`changes[..known]` this node's, then e's endpoints'), without applying e. Only a
+    /// lower estimate of that bound (the first untouched edge after e has a key ≥ e's), so it
+    /// skips only children the bound would prune.
+    fn last_edge_may_follow(&mut self, e: usize, current: f64, changes: &mut Vec<(f64, f64)>, known: usize) -> bool {
+        let threshold = self.threshold();
+        if !threshold.is_finite() {
+            return true;
+        }
+        let (u, v) = self.ev.cand[e];
+        let gamma = self.ev.gamma;
+        changes.truncate(known);
+        for (x, partner) in [(u, v), (v, u)] {
+            let value = self.ev.value(x, &[gamma[partner]]);
+            changes.push(((self.lb_at(x, 2) - value).min(0.0), self.ev.partner_change_min[x]));
+        }
+        let n = self.ev.alive_count as f64;
+        let key = self.ev.key[e];
+        let least = key.min(least_change_at_touched(changes)).min(0.0);
+        let limit = threshold + SCREEN_RELATIVE_MARGIN * threshold.abs().max(1.0);
+        current + key / n + least / n < limit
+    }
+
+    /// With one edge left every child is a leaf whose bound is its J'. Keeps, in their order,
+    /// the edges whose J' computed from the endpoints' changes (cached per node and partner
+    /// sensor set, instead of the full sum of a bound) is not clearly above the threshold, so
+    /// the full evaluation sees every edge it would accept and no other.
+    fn screen_last_edges(&mut self, touched: &[usize], edges: Vec<usize>, current: f64) -> Vec<usize> {
+        let threshold = self.threshold();
+        if !threshold.is_finite() {
+            return edges;
+        }
+        let limit = threshold + SCREEN_RELATIVE_MARGIN * threshold.abs().max(1.0);
+        let n = self.ev.alive_count as f64;
+        let mut changes = std::mem::take(&mut self.changes);
+        changes.resize_with(changes.len().max(touched.len()), Vec::new);
+        for (table, &i) in changes.iter_mut().zip(touched) {
+            table.clear();
+            table.resize(self.ev.distinct_masks[i].len(), f64::NAN);
+        }
+        let mut kept = Vec::with_capacity(edges.len());
+        for e in edges {
+            if !self.allowed(e) {
+                continue;
+            }
+            let (u, v) = self.ev.cand[e];
+            let du = self.change_with_partner(u, v, e, 0, touched, &mut changes);
+            let dv = self.change_with_partner(v, u, e, 1, touched, &mut changes);
+            if current + (du + dv) / n + self.ev.cost[e] < limit {
+                kept.push(e);
+            }
+        }
+        self.changes = changes;
+        kept
+    }
+
+    /// The change of trace(O_i⁻¹) when candidate e (side 0: i = u, 1: i = v) joins i to
+    /// `partner` at the current node.
+    fn change_with_partner(&mut self, i: usize, partner: usize, e: usize, side: usize, touched: &[usize], changes: &mut [Vec<f64>]) -> f64 {
+        if self.st.extra[i].is_empty() {
+            return self.ev.half[e][side];
+        }
+        let k = touched.iter().position(|&t| t == i).expect("a robot with new partners is touched");
+        let slot = self.ev.partner_slot[e][side];
+        if changes[k][slot].is_nan() {
+            let p = self.ev.gamma[partner];
+            let mut extra = std::mem::take(&mut self.extra_scratch);
+            extra.clear();
+            extra.extend_from_slice(&self.st.extra[i]);
+            extra.insert(extra.partition_point(|&q| q <= p), p);
+            changes[k][slot] = self.ev.value(i, &extra) - self.st.value[i];
+            self.extra_scratch = extra;
+        }
+        changes[k][slot]
+    }
+
     fn try_improvement(&mut self, e: usize, remaining: usize) {
         self.apply(e);
         let saved = self.st.last_improvement;
         self.st.last_improvement = Some(e);
         let b = self.bound(remaining - 1);
-        if b < self.threshold() {
+        if b < self.threshold() && (remaining != 2 || self.one_edge_bound() < self.threshold()) {
             self.explore(b, remaining - 1);
         }
         self.st.last_improvement = saved;
         self.undo(e);
+    }
+
+    /// With one edge left, at a node where every alive robot is OHO: a lower bound on J' of
+    /// the node and of its children (−∞ elsewhere). It bounds the best one edge directly, not
+    /// robot by robot as `bound` does: the first allowed edge after the last improvement between
+    /// robots without new partners changes N·J' by its key, the least of those; an edge at a robot
+    /// x with t new partners changes x's trace(O⁻¹) by at least lb[x][t + 1] − value, and its
+    /// partner's by at least `partner_change_min[x]` (without new partners) or by its own such
+    /// bound. Used to prune only, so the children's order (by `bound`) is unchanged.
+    fn one_edge_bound(&mut self) -> f64 {
+        let current = self.objective();
+        if !current.is_finite() {
+            return f64::NEG_INFINITY;
+        }
+        let start = self.st.last_improvement.map_or(0, |l| l + 1);
+        let mut least = 0.0f64;
+        for e in start..self.ev.cand.len() {
+            let (u, v) = self.ev.cand[e];
+            if self.allowed(e) && self.st.extra[u].is_empty() && self.st.extra[v].is_empty() {
+                least = least.min(self.ev.key[e]);
+                break;
+            }
+        }
+        let mut touched = std::mem::take(&mut self.touched_scratch);
+        self.touched_changes(&mut touched);
+        least = least.min(least_change_at_touched(&touched));
+        self.touched_scratch = touched;
+        current + least / self.ev.alive_count as f64
+    }
+
+    /// (lb[x][t + 1] − value (≤ 0), `partner_change_min[x]`) of every robot x with t ≥ 1 new
+    /// partners: what one more edge at x can change.
+    fn touched_changes(&mut self, out: &mut Vec<(f64, f64)>) {
+        let mut active = std::mem::take(&mut self.active_scratch);
+        self.active(&mut active);
+        out.clear();
+        for &x in &active {
+            let t = self.st.extra[x].len();
+            if t > 0 {
+                out.push(((self.lb_at(x, t + 1) - self.st.value[x]).min(0.0), self.ev.partner_change_min[x]));
+            }
+        }
+        self.active_scratch = active;
     }
 
     /// Upper bound (numerator units) on what `more` further edges can gain after any one more
@@ -870,6 +1052,18 @@ impl<'e, 'a> Searcher<'e, 'a> {
         self.items = items;
         -dp
     }
+}
+
+/// The least change of N·J' one edge at a robot with new partners can make: `touched` holds each
+/// such robot's (own least change, least change of a partner without new partners); the partner
+/// may also be another such robot, with its own least change.
+fn least_change_at_touched(touched: &[(f64, f64)]) -> f64 {
+    let mut least = f64::INFINITY;
+    for (k, &(own, partner)) in touched.iter().enumerate() {
+        let other = touched.iter().enumerate().filter(|&(j, _)| j != k).map(|(_, &(l, _))| l).fold(partner, f64::min);
+        least = least.min(own + other);
+    }
+    least
 }
 
 /// min Σ_i cost_i(b_i) subject to Σ b_i ≤ slots, 0 ≤ b_i < width; `items` holds each cost_i as

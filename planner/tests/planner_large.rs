@@ -133,6 +133,63 @@ fn two_robots_losing_oho_in_a_team_of_150_match_the_enumeration() {
 /// sensors 1 and 2 (even robots sensor 1); around robot `blind` (even) the robots at ring
 /// distance 1 hold sensor 1 and those at distance 2 sensor 2, so `blind` is the one robot
 /// without OHO.
+/// The least J' = J + λ·Σ length over every set of at most `budget` added edges that makes every
+/// robot OHO, by enumeration (`base` connected).
+fn best_edge_set(inst: &planner::instances::Instance, budget: usize, weight: f64) -> Option<f64> {
+    let (model, gamma, g) = (&inst.model, &inst.resources[..], &inst.graph);
+    let base_values = values(model, gamma, g);
+    let pairs: Vec<(usize, usize)> = (0..g.n()).flat_map(|u| (u + 1..g.n()).map(move |v| (u, v))).filter(|&(u, v)| !g.has_edge(u, v)).collect();
+    let length = |&(u, v): &(usize, usize)| team_model::graph::distance(inst.positions[u], inst.positions[v]);
+    let mut best: Option<f64> = None;
+    let mut chosen = Vec::new();
+    fn visit(pairs: &[(usize, usize)], from: usize, left: usize, chosen: &mut Vec<(usize, usize)>, each: &mut dyn FnMut(&[(usize, usize)])) {
+        each(chosen);
+        if left == 0 {
+            return;
+        }
+        for k in from..pairs.len() {
+            chosen.push(pairs[k]);
+            visit(pairs, k + 1, left - 1, chosen, each);
+            chosen.pop();
+        }
+    }
+    visit(&pairs, 0, budget, &mut chosen, &mut |edges| {
+        // Only the endpoints change: a set leaving another robot not OHO is infeasible.
+        if base_values.iter().enumerate().any(|(i, x)| x.is_infinite() && !edges.iter().any(|&(u, v)| u == i || v == i)) {
+            return;
+        }
+        if let Some(j) = j_with(model, gamma, g, &base_values, edges) {
+            let j = j + weight * edges.iter().map(length).sum::<f64>();
+            best = Some(best.map_or(j, |b: f64| b.min(j)));
+        }
+    });
+    best
+}
+
+#[test]
+fn misdp_with_up_to_three_new_edges_matches_the_enumeration_of_every_edge_set() {
+    // Generated teams of 9 to 16: every set of ≤ 3 of their non-edges, with and without a
+    // distance weight, for the budgets whose children the search screens and prunes by the
+    // best single further edge (one and two edges left).
+    for (robots, losing, seed) in [(9, 2, 1), (9, 2, 2), (12, 2, 1), (12, 1, 2), (16, 1, 1), (16, 2, 3)] {
+        let inst = generated_instance(robots, losing, seed).expect("instance");
+        for weight in [0.0, 0.05] {
+            let want = best_edge_set(&inst, 3, weight).expect("three edges restore OHO");
+            let req = PlanRequest { positions: Some(&inst.positions), distance_weight: weight, ..PlanRequest::new(&inst.model, &inst.resources, &inst.graph) };
+            let got = plan(&req, &Policy::Misdp { budget: 3 }).expect("valid request");
+            assert!(got.proved_optimal, "N {robots} seed {seed} λ {weight}");
+            assert!(got.added.len() <= 3 && got.removed.is_empty(), "N {robots} seed {seed} λ {weight}");
+            let length: f64 = got.added.iter().map(|&(u, v)| team_model::graph::distance(inst.positions[u], inst.positions[v])).sum();
+            let j = got.objective.expect("feasible") + weight * length;
+            assert!(close(j, want), "N {robots} seed {seed} λ {weight}: J' {j} vs enumeration {want}");
+        }
+        if losing == 1 {
+            let misdp = solve_misdp(&inst.model, &inst.resources, &inst.graph, 3);
+            assert!(misdp.proved_optimal && close(misdp.objective.expect("feasible"), best_edge_set(&inst, 3, 0.0).expect("feasible")), "N {robots} seed {seed}: solve_misdp");
+        }
+    }
+}
+
 fn ring_instance(n: usize, blind: usize) -> serde_json::Value {
     let sensors_of = |i: usize| {
         let d = (i + n - blind) % n;
