@@ -20,6 +20,7 @@
 //! Indices are 0-based here; `instance` converts to the 1-based user format.
 
 pub mod baselines;
+mod cover;
 pub mod bench;
 pub mod exact;
 pub mod instance;

@@ -33,7 +33,15 @@
 //! single edge instead (exact keys between robots without new partners, per-robot bounds only at
 //! the few robots with new partners) and prunes by it. The leaves below it (no edge left) are
 //! screened by their J' from the endpoints' cached changes before the full evaluation.
+//!
+//! When every robot without OHO needs exactly one new partner, none brings another a missing
+//! sensor and the budget equals their number, every completion of the root is a cover of them
+//! by partners (one each, nothing else added), and its exact optimum comes from `cover`: the
+//! search then stops as soon as its incumbent reaches that optimum, and if its node limit comes
+//! first the cover's optimum is the answer. The search still runs first so that its choice among
+//! equally good sets is the one it always made.
 
+use super::cover::{cover_work, min_cost_cover, PartnerCosts, MAX_COVER_ROBOTS, MAX_COVER_WORK};
 use nalgebra::DMatrix;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -49,6 +57,10 @@ pub(crate) const PRUNE_RELATIVE_TOLERANCE: f64 = 1e-12;
 /// threshold by this relative margin: the two sums differ only by rounding (≈ N·ε relative),
 /// so nothing the full bound would accept is skipped.
 const SCREEN_RELATIVE_MARGIN: f64 = 1e-9;
+
+/// Nodes the search may take to reach the cover's optimum (its own choice among equally good
+/// sets) before the cover's set is the answer.
+const COVER_SEARCH_NODES: u64 = 64;
 
 /// The multiply-rotate hash of rustc (FxHash): the caches are keyed by small integers and sensor
 /// masks, for which SipHash's DoS resistance is not needed and its cost showed in profiles.
@@ -479,6 +491,10 @@ pub(crate) struct Searcher<'e, 'a> {
     changes: Vec<Vec<f64>>,
     /// Scratch sorted partner sets of one value lookup.
     extra_scratch: Vec<SensorSet>,
+    /// The optimum J' and its candidate edges when the root is a cover (`cover_optimum`).
+    cover: Option<(f64, Vec<usize>)>,
+    /// The incumbent has reached `cover`'s optimum: nothing is left to explore.
+    done: bool,
     /// gainers[m]: untouched-at-the-root OHO robots that m + 1 new partners could improve
     /// (base − lb[1 + m] > 0), ascending.
     gainers: Vec<Vec<usize>>,
@@ -514,13 +530,26 @@ impl<'e, 'a> Searcher<'e, 'a> {
             dist: 0.0,
             last_improvement: None,
         };
-        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new(), dp: [Vec::new(), Vec::new()], gainers, active_scratch: Vec::new(), changes: Vec::new(), extra_scratch: Vec::new(), touched_scratch: Vec::new() }
+        Self { ev, budget, lb, top, st, node_limit, nodes: 0, aborted: false, open_min: f64::INFINITY, incumbent: f64::INFINITY, best: None, items: Vec::new(), chosen: Vec::new(), dp: [Vec::new(), Vec::new()], gainers, active_scratch: Vec::new(), changes: Vec::new(), extra_scratch: Vec::new(), touched_scratch: Vec::new(), cover: None, done: false }
     }
 
     pub(crate) fn run(mut self) -> SearchResult {
         let root = self.bound(self.budget);
         if root.is_finite() {
+            self.cover = self.cover_optimum();
+            if self.cover.is_some() {
+                self.node_limit = self.node_limit.min(COVER_SEARCH_NODES);
+            }
             self.explore(root, self.budget);
+        }
+        if self.aborted
+            && let Some((optimum, edges)) = self.cover.take()
+        {
+            if !self.reached(optimum) {
+                self.incumbent = optimum;
+                self.best = Some(edges);
+            }
+            self.aborted = false;
         }
         let best = self.best.take().map(|edges| (edges.iter().map(|&e| self.ev.cand[e]).collect(), self.incumbent));
         let gap = if !self.aborted {
@@ -531,6 +560,74 @@ impl<'e, 'a> Searcher<'e, 'a> {
             f64::INFINITY
         };
         SearchResult { best, nodes: self.nodes, proved: !self.aborted, gap }
+    }
+
+    /// Whether the incumbent is the cover's optimum, to the search's own tolerance.
+    fn reached(&self, optimum: f64) -> bool {
+        self.incumbent.is_finite() && self.incumbent - optimum <= PRUNE_RELATIVE_TOLERANCE * self.incumbent.abs()
+    }
+
+    /// At the root: when every robot without OHO needs exactly one new partner, none brings
+    /// another a sensor its neighbourhood lacks and the budget is their number, each completion
+    /// gives each of them one edge to a partner and adds nothing else, so the optimum is the
+    /// least-cost cover of them by partners (a partner charged its exact change of trace(O⁻¹)
+    /// for the whole set it serves). That optimum (J') and its edges, when the cover is small
+    /// enough to compute.
+    fn cover_optimum(&mut self) -> Option<(f64, Vec<usize>)> {
+        let blind = self.ev.blind.clone();
+        let r = blind.len();
+        if self.ev.base_disconnected || r == 0 || r != self.budget || r > MAX_COVER_ROBOTS {
+            return None;
+        }
+        let gamma = self.ev.gamma;
+        for &i in &blind {
+            if self.ev.min_extra_partners(i, self.ev.base_mask[i], 1) != Some(1) || blind.iter().any(|&j| j != i && gamma[j] & !self.ev.base_mask[i] != 0) {
+                return None;
+            }
+        }
+        let n = self.ev.alive_count as f64;
+        // Per partner: the robots it can make OHO alone, with the edge and its own part of the cost.
+        let mut served: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> = std::collections::BTreeMap::new();
+        for (k, &i) in blind.iter().enumerate() {
+            for idx in 0..self.ev.incident[i].len() {
+                let e = self.ev.incident[i][idx];
+                let (u, v) = self.ev.cand[e];
+                let p = if u == i { v } else { u };
+                let own = self.ev.value(i, &[gamma[p]]);
+                if own.is_finite() {
+                    served.entry(p).or_default().push((k, e, own + n * self.ev.cost[e]));
+                }
+            }
+        }
+        let estimate: Vec<PartnerCosts> = served.values().map(|list| PartnerCosts { members: list.iter().fold(0, |m, &(k, ..)| m | 1 << k), cost: Vec::new() }).collect();
+        if cover_work(r, &estimate) > MAX_COVER_WORK {
+            return None;
+        }
+        let mut partners = Vec::with_capacity(served.len());
+        let mut edges = Vec::with_capacity(served.len());
+        for (&p, list) in &served {
+            let members = list.iter().fold(0u32, |m, &(k, ..)| m | 1 << k);
+            let mut cost = vec![f64::INFINITY; 1 << r];
+            let mut masks = Vec::with_capacity(r);
+            let mut t = members;
+            while t != 0 {
+                masks.clear();
+                let mut own = 0.0;
+                for &(k, _, c) in list.iter().filter(|&&(k, ..)| t & (1 << k) != 0) {
+                    masks.push(gamma[blind[k]]);
+                    own += c;
+                }
+                masks.sort_unstable();
+                cost[t as usize] = own + self.ev.value(p, &masks) - self.ev.base_value[p];
+                t = (t - 1) & members;
+            }
+            partners.push(PartnerCosts { members, cost });
+            edges.push(list.iter().map(|&(k, e, _)| (k, e)).collect::<Vec<_>>());
+        }
+        let (total, sets) = min_cost_cover(r, &partners)?;
+        let fixed: f64 = self.ev.alive.iter().map(|&i| self.ev.base_value[i]).filter(|v| v.is_finite()).sum();
+        let chosen = sets.iter().zip(&edges).flat_map(|(&t, list)| list.iter().filter(move |&&(k, _)| t & (1 << k) != 0).map(|&(_, e)| e)).collect();
+        Some(((fixed + total) / n, chosen))
     }
 
     fn threshold(&self) -> f64 {
@@ -732,12 +829,15 @@ impl<'e, 'a> Searcher<'e, 'a> {
     }
 
     fn explore(&mut self, node_bound: f64, remaining: usize) {
-        self.nodes += 1;
-        if self.aborted || self.nodes > self.node_limit {
+        if self.done {
+            return;
+        }
+        if self.aborted || self.nodes == self.node_limit {
             self.aborted = true;
             self.open_min = self.open_min.min(node_bound);
             return;
         }
+        self.nodes += 1;
         if let Some(i) = self.most_constrained_lost_robot() {
             if remaining == 0 {
                 return;
@@ -788,6 +888,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         if value < self.incumbent {
             self.incumbent = value;
             self.best = Some(self.st.added.clone());
+            if let Some((optimum, _)) = self.cover {
+                self.done = self.reached(optimum);
+            }
         }
         if remaining > 0 {
             self.improve(remaining);
@@ -831,6 +934,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         children.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let mut forbidden_here = Vec::with_capacity(children.len());
         for (b, e) in children {
+            if self.done {
+                break;
+            }
             if b.is_finite() && b < self.threshold() {
                 self.apply(e);
                 if remaining != 2 || self.one_edge_bound() < self.threshold() {
@@ -863,6 +969,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let known = changes.len();
         for e in start..self.ev.cand.len() {
             let (u, v) = self.ev.cand[e];
+            if self.done {
+                break;
+            }
             if !self.allowed(e) || !self.st.extra[u].is_empty() || !self.st.extra[v].is_empty() {
                 continue;
             }
@@ -883,6 +992,9 @@ impl<'e, 'a> Searcher<'e, 'a> {
             touched_edges = self.screen_last_edges(&touched, touched_edges, current);
         }
         for e in touched_edges {
+            if self.done {
+                break;
+            }
             if self.allowed(e) {
                 self.try_improvement(e, remaining);
             }

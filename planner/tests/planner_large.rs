@@ -190,6 +190,53 @@ fn misdp_with_up_to_three_new_edges_matches_the_enumeration_of_every_edge_set() 
     }
 }
 
+/// The least J over every choice of one new edge at each robot without OHO (to any robot it is
+/// not joined to; two of them may pick the same partner), by enumeration.
+fn best_one_edge_each(inst: &planner::instances::Instance) -> Option<f64> {
+    let (model, gamma, g) = (&inst.model, &inst.resources[..], &inst.graph);
+    let base_values = values(model, gamma, g);
+    let choices: Vec<Vec<(usize, usize)>> = inst.losing_oho.iter().map(|&i| non_edges_at(g, i)).collect();
+    let mut best: Option<f64> = None;
+    let mut pick = vec![0usize; choices.len()];
+    loop {
+        let mut edges: Vec<(usize, usize)> = pick.iter().zip(&choices).map(|(&k, c)| c[k]).collect();
+        edges.sort_unstable();
+        edges.dedup();
+        if let Some(j) = j_with(model, gamma, g, &base_values, &edges) {
+            best = Some(best.map_or(j, |b: f64| b.min(j)));
+        }
+        let mut k = 0;
+        loop {
+            if k == pick.len() {
+                return best;
+            }
+            pick[k] += 1;
+            if pick[k] < choices[k].len() {
+                break;
+            }
+            pick[k] = 0;
+            k += 1;
+        }
+    }
+}
+
+#[test]
+fn robots_without_oho_sharing_a_partner_match_the_enumeration_of_one_edge_each() {
+    // Teams where one failure takes OHO from 3–4 robots and the best graph gives two or more of
+    // them the same new partner, whose joint gain differs from the sum of its single gains. In
+    // the two teams of 20 the search does not reach the optimum within its first nodes, so the
+    // cover of the robots by partners decides.
+    for (robots, losing, seed) in [(16, 4, 1), (20, 4, 4), (20, 4, 5), (24, 3, 5)] {
+        let inst = generated_instance(robots, losing, seed).expect("instance");
+        let want = best_one_edge_each(&inst).expect("one edge each restores OHO");
+        let got = plan(&PlanRequest::new(&inst.model, &inst.resources, &inst.graph), &Policy::Exact).expect("valid request");
+        assert!(got.proved_optimal, "N {robots} seed {seed}");
+        assert_eq!(got.added.len(), losing, "N {robots} seed {seed}: the fewest changes");
+        let j = got.objective.expect("feasible");
+        assert!(close(j, want), "N {robots} seed {seed}: J {j} vs enumeration {want}");
+    }
+}
+
 fn ring_instance(n: usize, blind: usize) -> serde_json::Value {
     let sensors_of = |i: usize| {
         let d = (i + n - blind) % n;
