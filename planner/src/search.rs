@@ -34,8 +34,8 @@
 //! the few robots with new partners) and prunes by it. The leaves below it (no edge left) are
 //! screened by their J' from the endpoints' cached changes before the full evaluation.
 //!
-//! When every robot without OHO needs exactly one new partner, none brings another a missing
-//! sensor and the budget equals their number, every completion of the root is a cover of them
+//! When every robot without OHO needs exactly one new partner, the others of them together
+//! cannot make one of them OHO and the budget equals their number, every completion of the root is a cover of them
 //! by partners (one each, nothing else added), and its exact optimum comes from `cover`: the
 //! search then stops as soon as its incumbent reaches that optimum, and if its node limit comes
 //! first the cover's optimum is the answer. The search still runs first so that its choice among
@@ -567,10 +567,11 @@ impl<'e, 'a> Searcher<'e, 'a> {
         self.incumbent.is_finite() && self.incumbent - optimum <= PRUNE_RELATIVE_TOLERANCE * self.incumbent.abs()
     }
 
-    /// At the root: when every robot without OHO needs exactly one new partner, none brings
-    /// another a sensor its neighbourhood lacks and the budget is their number, each completion
-    /// gives each of them one edge to a partner and adds nothing else, so the optimum is the
-    /// least-cost cover of them by partners (a partner charged its exact change of trace(O⁻¹)
+    /// At the root: when every robot without OHO needs exactly one new partner, the others of
+    /// them together cannot make one OHO (so each needs an edge to a robot that has OHO, and one
+    /// such edge serves one of them) and the budget is their number, each completion gives each
+    /// of them one edge to a partner and adds nothing else, so the optimum is the least-cost
+    /// cover of them by partners (a partner charged its exact change of trace(O⁻¹)
     /// for the whole set it serves). That optimum (J') and its edges, when the cover is small
     /// enough to compute.
     fn cover_optimum(&mut self) -> Option<(f64, Vec<usize>)> {
@@ -580,8 +581,10 @@ impl<'e, 'a> Searcher<'e, 'a> {
             return None;
         }
         let gamma = self.ev.gamma;
+        let model = self.ev.model;
         for &i in &blind {
-            if self.ev.min_extra_partners(i, self.ev.base_mask[i], 1) != Some(1) || blind.iter().any(|&j| j != i && gamma[j] & !self.ev.base_mask[i] != 0) {
+            let others = blind.iter().filter(|&&j| j != i).fold(self.ev.base_mask[i], |m, &j| m | gamma[j]);
+            if self.ev.min_extra_partners(i, self.ev.base_mask[i], 1) != Some(1) || model.is_set_observable(others) {
                 return None;
             }
         }

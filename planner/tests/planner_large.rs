@@ -224,9 +224,10 @@ fn best_one_edge_each(inst: &planner::instances::Instance) -> Option<f64> {
 fn robots_without_oho_sharing_a_partner_match_the_enumeration_of_one_edge_each() {
     // Teams where one failure takes OHO from 3–4 robots and the best graph gives two or more of
     // them the same new partner, whose joint gain differs from the sum of its single gains. In
-    // the two teams of 20 the search does not reach the optimum within its first nodes, so the
-    // cover of the robots by partners decides.
-    for (robots, losing, seed) in [(16, 4, 1), (20, 4, 4), (20, 4, 5), (24, 3, 5)] {
+    // the two teams of 20 the cover of those robots by partners applies (the others of them
+    // cannot make one OHO together), and the search does not reach the optimum within its first
+    // nodes, so the cover decides; in the other two the search alone decides.
+    for (robots, losing, seed, cover) in [(16, 4, 1, false), (20, 4, 4, true), (20, 4, 5, true), (24, 3, 5, false)] {
         let inst = generated_instance(robots, losing, seed).expect("instance");
         let want = best_one_edge_each(&inst).expect("one edge each restores OHO");
         let got = plan(&PlanRequest::new(&inst.model, &inst.resources, &inst.graph), &Policy::Exact).expect("valid request");
@@ -234,6 +235,14 @@ fn robots_without_oho_sharing_a_partner_match_the_enumeration_of_one_edge_each()
         assert_eq!(got.added.len(), losing, "N {robots} seed {seed}: the fewest changes");
         let j = got.objective.expect("feasible");
         assert!(close(j, want), "N {robots} seed {seed}: J {j} vs enumeration {want}");
+        // A budget of exactly one edge each and a node limit of 1: the search stops before any
+        // graph is feasible, and only the cover can answer (and prove) it.
+        let req = PlanRequest { node_limit: Some(1), ..PlanRequest::new(&inst.model, &inst.resources, &inst.graph) };
+        let got = plan(&req, &Policy::Misdp { budget: losing }).expect("valid request");
+        assert_eq!(got.proved_optimal, cover, "N {robots} seed {seed}: misdp after {} node", got.nodes);
+        if cover {
+            assert!(close(got.objective.expect("feasible"), want), "N {robots} seed {seed}: misdp with the cover alone");
+        }
     }
 }
 
