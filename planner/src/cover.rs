@@ -21,12 +21,15 @@ pub(crate) const MAX_COVER_WORK: u64 = 200_000_000;
 /// The most robots a cover handles (subsets are u32 bitsets and tables have 2^r entries).
 pub(crate) const MAX_COVER_ROBOTS: usize = 16;
 
-/// The work `min_cost_cover` would do for `robots` robots and these partners.
-pub(crate) fn cover_work(robots: usize, partners: &[PartnerCosts]) -> u64 {
-    partners.iter().map(|p| {
-        let m = p.members.count_ones();
-        (1u64 << (robots as u32 - m)).saturating_mul(3u64.saturating_pow(m))
-    }).fold(0u64, u64::saturating_add)
+/// The work `min_cost_cover` would do for `robots` robots and partners with these `members`.
+pub(crate) fn cover_work(robots: usize, members: &[u32]) -> u64 {
+    members
+        .iter()
+        .map(|m| {
+            let m = m.count_ones();
+            (1u64 << (robots as u32 - m)).saturating_mul(3u64.saturating_pow(m))
+        })
+        .fold(0, u64::saturating_add)
 }
 
 /// The least total cost of serving all `robots` robots, each by exactly one partner, and the
@@ -159,8 +162,8 @@ mod tests {
 
     #[test]
     fn the_work_estimate_counts_subset_pairs() {
-        let p = PartnerCosts { members: 0b011, cost: vec![0.0; 8] };
-        // 2^(3−2)·3^2 = 18 pairs (s, t ⊆ members ∖ s) over the 8 states.
-        assert_eq!(cover_work(3, &[p.clone(), p]), 36);
+        // 2^(3−2)·3^2 = 18 pairs (s, t ⊆ members ∖ s) over the 8 states, per partner.
+        assert_eq!(cover_work(3, &[0b011, 0b011]), 36);
+        assert_eq!(cover_work(3, &[0b111]), 27);
     }
 }

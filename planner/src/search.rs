@@ -35,13 +35,14 @@
 //! screened by their J' from the endpoints' cached changes before the full evaluation.
 //!
 //! When every robot without OHO needs exactly one new partner, the others of them together
-//! cannot make one of them OHO and the budget equals their number, every completion of the root is a cover of them
-//! by partners (one each, nothing else added), and its exact optimum comes from `cover`: the
-//! search then stops as soon as its incumbent reaches that optimum, and if its node limit comes
+//! cannot make one of them OHO and the budget equals their number, every completion of the root
+//! is a cover of them by partners (one each, nothing else added), and its exact optimum comes
+//! from `cover`: the search then stops as soon as its incumbent reaches that optimum, and if its node limit comes
 //! first the cover's optimum is the answer. The search still runs first so that its choice among
 //! equally good sets is the one it always made.
 
 use super::cover::{cover_work, min_cost_cover, PartnerCosts, MAX_COVER_ROBOTS, MAX_COVER_WORK};
+use std::collections::BTreeMap;
 use nalgebra::DMatrix;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -590,7 +591,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
         }
         let n = self.ev.alive_count as f64;
         // Per partner: the robots it can make OHO alone, with the edge and its own part of the cost.
-        let mut served: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> = std::collections::BTreeMap::new();
+        let mut served: BTreeMap<usize, Vec<(usize, usize, f64)>> = BTreeMap::new();
         for (k, &i) in blind.iter().enumerate() {
             for idx in 0..self.ev.incident[i].len() {
                 let e = self.ev.incident[i][idx];
@@ -602,14 +603,13 @@ impl<'e, 'a> Searcher<'e, 'a> {
                 }
             }
         }
-        let estimate: Vec<PartnerCosts> = served.values().map(|list| PartnerCosts { members: list.iter().fold(0, |m, &(k, ..)| m | 1 << k), cost: Vec::new() }).collect();
-        if cover_work(r, &estimate) > MAX_COVER_WORK {
+        let members: Vec<u32> = served.values().map(|list| list.iter().fold(0, |m, &(k, ..)| m | 1 << k)).collect();
+        if cover_work(r, &members) > MAX_COVER_WORK {
             return None;
         }
         let mut partners = Vec::with_capacity(served.len());
         let mut edges = Vec::with_capacity(served.len());
-        for (&p, list) in &served {
-            let members = list.iter().fold(0u32, |m, &(k, ..)| m | 1 << k);
+        for ((&p, list), &members) in served.iter().zip(&members) {
             let mut cost = vec![f64::INFINITY; 1 << r];
             let mut masks = Vec::with_capacity(r);
             let mut t = members;
@@ -1005,16 +1005,19 @@ impl<'e, 'a> Searcher<'e, 'a> {
         self.st.last_improvement = saved_last;
     }
 
+    /// The threshold plus the screens' margin; `None` before there is an incumbent.
+    fn screen_limit(&self) -> Option<f64> {
+        let threshold = self.threshold();
+        threshold.is_finite().then(|| threshold + SCREEN_RELATIVE_MARGIN * threshold.abs().max(1.0))
+    }
+
     /// With two edges left, whether `one_edge_bound` of the child adding untouched edge e could be
     /// below the threshold, from the child's J' (current plus e's key) and the touched robots'
     /// changes (`changes[..known]` this node's, then e's endpoints'), without applying e. Only a
     /// lower estimate of that bound (the first untouched edge after e has a key ≥ e's), so it
     /// skips only children the bound would prune.
     fn last_edge_may_follow(&mut self, e: usize, current: f64, changes: &mut Vec<(f64, f64)>, known: usize) -> bool {
-        let threshold = self.threshold();
-        if !threshold.is_finite() {
-            return true;
-        }
+        let Some(limit) = self.screen_limit() else { return true };
         let (u, v) = self.ev.cand[e];
         let gamma = self.ev.gamma;
         changes.truncate(known);
@@ -1025,7 +1028,6 @@ impl<'e, 'a> Searcher<'e, 'a> {
         let n = self.ev.alive_count as f64;
         let key = self.ev.key[e];
         let least = key.min(least_change_at_touched(changes)).min(0.0);
-        let limit = threshold + SCREEN_RELATIVE_MARGIN * threshold.abs().max(1.0);
         current + key / n + least / n < limit
     }
 
@@ -1034,11 +1036,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     /// sensor set, instead of the full sum of a bound) is not clearly above the threshold, so
     /// the full evaluation sees every edge it would accept and no other.
     fn screen_last_edges(&mut self, touched: &[usize], edges: Vec<usize>, current: f64) -> Vec<usize> {
-        let threshold = self.threshold();
-        if !threshold.is_finite() {
-            return edges;
-        }
-        let limit = threshold + SCREEN_RELATIVE_MARGIN * threshold.abs().max(1.0);
+        let Some(limit) = self.screen_limit() else { return edges };
         let n = self.ev.alive_count as f64;
         let mut changes = std::mem::take(&mut self.changes);
         changes.resize_with(changes.len().max(touched.len()), Vec::new);
