@@ -15,7 +15,7 @@ fn quick_benchmark_produces_every_figure() {
     let table = run_planner_benchmark(true).expect("benchmark runs");
     assert!(!table.cpu.is_empty() && table.cores >= 1);
     let names: Vec<&str> = table.rows.iter().map(|r| r.name.as_str()).collect();
-    for wanted in ["paper failure 1", "losing OHO: exact", "misdp e=2, N=50", "SDP B&B / exact", "SDP B&B / structured"] {
+    for wanted in ["paper failure 1", "losing OHO: exact", "N=120, 4 losing OHO", "misdp e=3, N=50", "SDP B&B / exact", "SDP B&B / structured"] {
         assert!(names.iter().any(|n| n.contains(wanted)), "no row with `{wanted}` in {names:?}");
     }
     assert_eq!(table.rows.iter().filter(|r| r.name.ends_with(": exact") && r.name.starts_with("paper")).count(), 6);
