@@ -1019,10 +1019,11 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn last_edge_may_follow(&mut self, e: usize, current: f64, changes: &mut Vec<(f64, f64)>, known: usize) -> bool {
         let Some(limit) = self.screen_limit() else { return true };
         let (u, v) = self.ev.cand[e];
-        let gamma = self.ev.gamma;
         changes.truncate(known);
-        for (x, partner) in [(u, v), (v, u)] {
-            let value = self.ev.value(x, &[gamma[partner]]);
+        // e is untouched: each endpoint's value with it is its base value plus its half of the
+        // key (to rounding, which the margin covers).
+        for (side, x) in [u, v].into_iter().enumerate() {
+            let value = self.ev.base_value[x] + self.ev.half[e][side];
             changes.push(((self.lb_at(x, 2) - value).min(0.0), self.ev.partner_change_min[x]));
         }
         let n = self.ev.alive_count as f64;
