@@ -127,6 +127,14 @@ impl Merged {
     }
 }
 
+/// A candidate edge (u < v) with its key, distance cost and per-endpoint changes (see `Evaluator`).
+struct Keyed {
+    key: f64,
+    edge: (usize, usize),
+    cost: f64,
+    half: [f64; 2],
+}
+
 /// Robot-level data of one base graph and one candidate list, with caches shared by every
 /// search over them (the `exact` policy reruns the search with growing budgets).
 pub(crate) struct Evaluator<'a> {
@@ -251,22 +259,22 @@ impl<'a> Evaluator<'a> {
             }
         }
         ev.blind = ev.alive.iter().copied().filter(|&i| ev.base_value[i].is_infinite()).collect();
-        let mut keyed: Vec<(f64, (usize, usize), f64, [f64; 2])> = candidates
+        let mut keyed: Vec<Keyed> = candidates
             .iter()
             .map(|&(u, v)| {
                 let (u, v) = (u.min(v), u.max(v));
-                let c = edge_cost(u, v);
+                let cost = edge_cost(u, v);
                 if ev.base_value[u].is_finite() && ev.base_value[v].is_finite() {
                     let du = ev.value(u, &[gamma[v]]) - ev.base_value[u];
                     let dv = ev.value(v, &[gamma[u]]) - ev.base_value[v];
-                    (du + dv + ev.alive_count as f64 * c, (u, v), c, [du, dv])
+                    Keyed { key: du + dv + ev.alive_count as f64 * cost, edge: (u, v), cost, half: [du, dv] }
                 } else {
-                    (f64::NEG_INFINITY, (u, v), c, [f64::NEG_INFINITY; 2])
+                    Keyed { key: f64::NEG_INFINITY, edge: (u, v), cost, half: [f64::NEG_INFINITY; 2] }
                 }
             })
             .collect();
-        keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        for &(_, (u, v), ..) in &keyed {
+        keyed.sort_by(|a, b| a.key.total_cmp(&b.key).then(a.edge.cmp(&b.edge)));
+        for &Keyed { edge: (u, v), .. } in &keyed {
             ev.distinct_masks[u].push(gamma[v]);
             ev.distinct_masks[v].push(gamma[u]);
         }
@@ -274,7 +282,7 @@ impl<'a> Evaluator<'a> {
             masks.sort_unstable();
             masks.dedup();
         }
-        for (idx, (key, (u, v), c, half)) in keyed.into_iter().enumerate() {
+        for (idx, Keyed { key, edge: (u, v), cost: c, half }) in keyed.into_iter().enumerate() {
             ev.cand.push((u, v));
             ev.cost.push(c);
             ev.key.push(key);

@@ -142,7 +142,8 @@ fn best_edge_set(inst: &planner::instances::Instance, budget: usize, weight: f64
     let length = |&(u, v): &(usize, usize)| team_model::graph::distance(inst.positions[u], inst.positions[v]);
     let mut best: Option<f64> = None;
     let mut chosen = Vec::new();
-    fn visit(pairs: &[(usize, usize)], from: usize, left: usize, chosen: &mut Vec<(usize, usize)>, each: &mut dyn FnMut(&[(usize, usize)])) {
+    type Edges = [(usize, usize)];
+    fn visit(pairs: &Edges, from: usize, left: usize, chosen: &mut Vec<(usize, usize)>, each: &mut dyn FnMut(&Edges)) {
         each(chosen);
         if left == 0 {
             return;
