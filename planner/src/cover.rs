@@ -18,11 +18,22 @@ pub(crate) struct PartnerCosts {
 /// and m members): above it the search does without the cover.
 pub(crate) const MAX_COVER_WORK: u64 = 200_000_000;
 
+/// The most bytes its tables may take (per partner 2^r costs and 2^r choices): above it the
+/// search does without the cover.
+pub(crate) const MAX_COVER_BYTES: u64 = 64 << 20;
+
 /// The most robots a cover handles (subsets are u32 bitsets and tables have 2^r entries).
 pub(crate) const MAX_COVER_ROBOTS: usize = 16;
 
+/// Whether `min_cost_cover` for `robots` robots and partners with these `members` stays within
+/// `MAX_COVER_ROBOTS`, `MAX_COVER_WORK` and `MAX_COVER_BYTES`.
+pub(crate) fn cover_fits(robots: usize, members: &[u32]) -> bool {
+    let bytes = (members.len() as u64).saturating_mul(1 << robots.min(63)).saturating_mul((size_of::<f64>() + size_of::<u32>()) as u64);
+    robots <= MAX_COVER_ROBOTS && cover_work(robots, members) <= MAX_COVER_WORK && bytes <= MAX_COVER_BYTES
+}
+
 /// The work `min_cost_cover` would do for `robots` robots and partners with these `members`.
-pub(crate) fn cover_work(robots: usize, members: &[u32]) -> u64 {
+fn cover_work(robots: usize, members: &[u32]) -> u64 {
     members
         .iter()
         .map(|m| {
@@ -165,5 +176,14 @@ mod tests {
         // 2^(3−2)·3^2 = 18 pairs (s, t ⊆ members ∖ s) over the 8 states, per partner.
         assert_eq!(cover_work(3, &[0b011, 0b011]), 36);
         assert_eq!(cover_work(3, &[0b111]), 27);
+    }
+
+    #[test]
+    fn a_cover_too_large_for_time_or_memory_is_declined() {
+        assert!(cover_fits(10, &[0b11_1111_1111; 190]), "the N = 1,000 case: 190 partners of 10 robots");
+        assert!(!cover_fits(MAX_COVER_ROBOTS + 1, &[1]), "too many robots");
+        // 16 robots, partners serving one each: little work per partner, but 2^16 table entries each.
+        assert!(!cover_fits(16, &[1; 1000]), "tables beyond MAX_COVER_BYTES");
+        assert!(!cover_fits(16, &[0xffff; 10]), "3^16 pairs per partner beyond MAX_COVER_WORK");
     }
 }

@@ -41,7 +41,7 @@
 //! first the cover's optimum is the answer. The search still runs first so that its choice among
 //! equally good sets is the one it always made.
 
-use super::cover::{cover_work, min_cost_cover, PartnerCosts, MAX_COVER_ROBOTS, MAX_COVER_WORK};
+use super::cover::{cover_fits, min_cost_cover, PartnerCosts};
 use std::collections::BTreeMap;
 use nalgebra::DMatrix;
 use std::collections::HashMap;
@@ -586,7 +586,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn cover_optimum(&mut self) -> Option<(f64, Vec<usize>)> {
         let blind = self.ev.blind.clone();
         let r = blind.len();
-        if self.ev.base_disconnected || r == 0 || r != self.budget || r > MAX_COVER_ROBOTS {
+        if self.ev.base_disconnected || r == 0 || r != self.budget || !cover_fits(r, &[]) {
             return None;
         }
         let gamma = self.ev.gamma;
@@ -612,7 +612,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
             }
         }
         let members: Vec<u32> = served.values().map(|list| list.iter().fold(0, |m, &(k, ..)| m | 1 << k)).collect();
-        if cover_work(r, &members) > MAX_COVER_WORK {
+        if !cover_fits(r, &members) {
             return None;
         }
         let mut partners = Vec::with_capacity(served.len());
