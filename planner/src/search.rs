@@ -37,14 +37,13 @@
 //! When every robot without OHO needs exactly one new partner, the others of them together
 //! cannot make one of them OHO and the budget equals their number, every completion of the root
 //! is a cover of them by partners (one each, nothing else added), and its exact optimum comes
-//! from `cover`: the search then stops as soon as its incumbent reaches that optimum, and if its node limit comes
-//! first the cover's optimum is the answer. The search still runs first so that its choice among
-//! equally good sets is the one it always made.
+//! from `cover`: the search then stops as soon as its incumbent reaches that optimum, and if its
+//! node limit comes first the cover's optimum is the answer. The search still runs first so that
+//! its choice among equally good sets is the one it always made.
 
 use super::cover::{cover_fits, min_cost_cover, PartnerCosts};
-use std::collections::BTreeMap;
 use nalgebra::DMatrix;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::hash::{BuildHasherDefault, Hasher};
 use team_model::linalg::trace_of_inverse;
 use team_model::{Graph, RobotSet, SensorSet, TeamModel};
@@ -408,10 +407,10 @@ impl<'a> Evaluator<'a> {
             return f64::INFINITY;
         }
         if c == 1 {
-            let mut distinct = self.partner_masks[i].clone();
-            distinct.sort_unstable();
-            distinct.dedup();
-            return distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min);
+            let distinct = std::mem::take(&mut self.distinct_masks[i]);
+            let best = distinct.iter().map(|&p| self.value(i, &[p])).fold(f64::INFINITY, f64::min);
+            self.distinct_masks[i] = distinct;
+            return best;
         }
         let mut m = self.base_gramian[i].clone();
         for k in 0..model.sensor_count() {
@@ -437,11 +436,10 @@ impl<'a> Evaluator<'a> {
         if self.base_value[i].is_finite()
             && let Some(inv) = self.base_gramian[i].clone().cholesky().map(|c| c.inverse())
         {
-            let mut distinct = self.partner_masks[i].clone();
-            distinct.sort_unstable();
-            distinct.dedup();
             let inv_sq = &inv * &inv;
+            let distinct = std::mem::take(&mut self.distinct_masks[i]);
             let per_mask: FastMap<SensorSet, f64> = distinct.iter().map(|&p| (p, inv_sq.dot(&self.robot_gramian(p)))).collect();
+            self.distinct_masks[i] = distinct;
             linear = self.partner_masks[i].iter().map(|p| per_mask[p]).collect();
             linear.sort_by(|a, b| b.total_cmp(a));
         }
