@@ -2,8 +2,9 @@
 //! recording holds: the same bytes go into `run.mcap` and, with `resmon run --foxglove`, to the
 //! live server ([`crate::live`]). Free of IO: captures in, encoded scene messages out.
 //!
-//! A tick's scene is complete once every alive robot's status of that tick is in (they come after
-//! the world's tick), or once the world is [`SCENE_TICK_LAG`] ticks further on, or at the end.
+//! A tick's scene is complete once the tick's truth and every alive robot's status of that tick
+//! are in (they come after the world's tick), or once the world is [`SCENE_TICK_LAG`] ticks
+//! further on, or at the end.
 //! It shows the state after the tick: poses and truth of the tick, each robot's status of the
 //! tick, the desired graph the base station published with `decided_tick` at or before it.
 //!
@@ -371,10 +372,13 @@ impl SceneBuilder {
         if self.graphs.iter().any(|s| s.graph.epoch == g.epoch && s.graph.decided_tick == g.decided_tick) {
             return;
         }
-        let previous = self.graphs.iter().rev().find(|s| s.graph.epoch < g.epoch).map(|s| s.graph.edges.clone());
-        let added = match previous {
-            Some(p) => g.edges.iter().filter(|e| !p.contains(e)).copied().collect(),
-            None => g.edges.iter().filter(|e| !self.layout.initial_edges.contains(e)).copied().collect(),
+        // The base station republishes its graph every tick: a repeat of an epoch added what the
+        // epoch's first graph added (whose predecessor may have been pruned since).
+        let added = if let Some(same) = self.graphs.iter().rev().find(|s| s.graph.epoch == g.epoch) {
+            same.added.clone()
+        } else {
+            let previous = self.graphs.iter().rev().find(|s| s.graph.epoch < g.epoch).map(|s| &s.graph.edges).unwrap_or(&self.layout.initial_edges);
+            g.edges.iter().filter(|e| !previous.contains(e)).copied().collect()
         };
         let state = GraphState { graph: g.clone(), added };
         let at = self.graphs.partition_point(|s| (s.graph.decided_tick, s.graph.epoch) <= (g.decided_tick, g.epoch));
@@ -404,7 +408,10 @@ impl SceneBuilder {
     fn emit_ready(&mut self, all: bool) {
         while let Some((&tick, f)) = self.frames.iter().next() {
             let overtaken = self.newest_world_tick.is_some_and(|n| n >= tick + SCENE_TICK_LAG);
-            let complete = f.world.as_ref().is_some_and(|w| f.statuses.iter().enumerate().all(|(i, s)| s.is_some() || !w.alive.contains(&(i + 1))));
+            // The world publishes a tick's truth before the tick, but the recorder may take it
+            // after the statuses.
+            let truth_in = f.truth.is_some() || self.layout.drone_state.is_none();
+            let complete = truth_in && f.world.as_ref().is_some_and(|w| f.statuses.iter().enumerate().all(|(i, s)| s.is_some() || !w.alive.contains(&(i + 1))));
             if !(all || complete || overtaken) {
                 break;
             }
@@ -413,6 +420,17 @@ impl SceneBuilder {
             if let Some(world) = &f.world {
                 self.emit_frame(world, &f);
             }
+            self.prune_graphs(tick.saturating_sub(SCENE_TICK_LAG));
+        }
+    }
+
+    /// Forgets the graphs no tick from `tick` on can show: all decided at or before it but the
+    /// newest of them. Without this a long run would keep one graph per tick, and scan them all
+    /// for each new one.
+    fn prune_graphs(&mut self, tick: u64) {
+        let decided_by_then = self.graphs.partition_point(|s| s.graph.decided_tick.is_none_or(|d| d <= tick));
+        if decided_by_then > 1 {
+            self.graphs.drain(..decided_by_then - 1);
         }
     }
 

@@ -155,6 +155,7 @@ fn the_pies_go_out_when_a_sensor_fails_and_with_what_changes_rarely() {
     let ticks = 0..=STATIC_EVERY_TICKS + 1;
     for tick in ticks.clone() {
         b.handle(&world(&s, tick, &all));
+        b.handle(&truth(&s, tick));
         for i in 1..=9 {
             // Robot 7 loses its sensor 4 at tick 10.
             let healthy = if i == 7 && tick >= 10 { initial(7).into_iter().filter(|&k| k != 4).collect() } else { initial(i) };
@@ -182,6 +183,7 @@ fn edges_are_in_force_when_heard_added_when_new_and_assembling_otherwise() {
     b.handle(&graph(2, Some(3), &edges));
     for tick in 2..=3 {
         b.handle(&world(&s, tick, &all));
+        b.handle(&truth(&s, tick));
         for i in 1..=9 {
             let heard: Vec<usize> = if i == 1 { vec![2] } else { vec![] };
             b.handle(&status(i, tick, &[1], &heard, vec![]));
@@ -248,4 +250,62 @@ fn a_status_or_the_truth_received_before_the_worlds_tick_belongs_to_that_tick() 
     assert_eq!(metrics.robots[8].lambda_min, Some(9.5), "robot 9's early status is in");
     let (_, m) = out.iter().find(|(t, _)| t == "/scene/drones").unwrap();
     assert_eq!(PosesInFrame::decode(m.data.as_slice()).unwrap().poses.len(), 5, "the early truth is in");
+}
+
+#[test]
+fn a_graph_republished_every_tick_keeps_what_its_epoch_added_and_old_graphs_are_forgotten() {
+    let s = scenario();
+    let mut b = SceneBuilder::new(&s);
+    let all: Vec<usize> = (1..=9).collect();
+    let initial: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
+    let mut second = initial.clone();
+    second.push([5, 8]);
+    let mut third = second.clone();
+    third.push([3, 5]);
+    // As in lockstep: the station republishes the graph in force with every tick's decided tick;
+    // epoch 2 is decided at tick 100, epoch 3 at tick 300.
+    let (ticks, mut longest) = (400u64, 0);
+    let mut out = Vec::new();
+    b.handle(&graph(1, None, &initial));
+    for tick in 0..ticks {
+        let (epoch, edges) = match tick {
+            0..100 => (1, &initial),
+            100..300 => (2, &second),
+            _ => (3, &third),
+        };
+        b.handle(&graph(epoch, Some(tick), edges));
+        b.handle(&world(&s, tick, &all));
+        b.handle(&truth(&s, tick));
+        for i in 1..=9 {
+            b.handle(&status(i, tick, &[1], &[], vec![]));
+        }
+        out.extend(drain(&mut b));
+        longest = longest.max(b.graphs.len());
+    }
+    assert!(longest <= SCENE_TICK_LAG as usize + 2, "{longest} graphs kept at once");
+    let added = |tick| meta(entity(&team_at(&out, tick), "edges/added"), "edges");
+    assert_eq!(added(99), "none");
+    for tick in [100, 150, 299] {
+        assert_eq!(added(tick), "(5,8)", "tick {tick}: epoch 2 added (5,8)");
+    }
+    for tick in [300, 399] {
+        assert_eq!(added(tick), "(3,5)", "tick {tick}: epoch 3 added (3,5) to epoch 2, long forgotten");
+    }
+    assert!(meta(entity(&team_at(&out, 399), "edges/assembling"), "edges").contains("(5,8)"));
+}
+
+#[test]
+fn a_tick_whose_truth_the_recorder_takes_after_the_statuses_waits_for_it() {
+    let s = scenario();
+    let mut b = SceneBuilder::new(&s);
+    let all: Vec<usize> = (1..=9).collect();
+    b.handle(&world(&s, 0, &all));
+    for i in 1..=9 {
+        b.handle(&status(i, 0, &[1], &[], vec![]));
+    }
+    assert!(drain(&mut b).is_empty(), "every status is in, the truth is not");
+    b.handle(&truth(&s, 0));
+    let out = drain(&mut b);
+    let (_, m) = out.iter().find(|(t, _)| t == "/scene/drones").expect("tick 0 complete with its truth");
+    assert_eq!(PosesInFrame::decode(m.data.as_slice()).unwrap().poses.len(), 5, "the drones are drawn");
 }
