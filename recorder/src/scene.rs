@@ -2,9 +2,9 @@
 //! recording holds: the same bytes go into `run.mcap` and, with `resmon run --foxglove`, to the
 //! live server ([`crate::live`]). Free of IO: captures in, encoded scene messages out.
 //!
-//! A tick's scene is complete once the tick's truth and every alive robot's status of that tick
-//! are in (they come after the world's tick), or once the world is [`SCENE_TICK_LAG`] ticks
-//! further on, or at the end.
+//! A tick's scene is complete once the tick's truth, every alive robot's status of that tick
+//! (they come after the world's tick) and, while the base station keeps up, its graph of the tick
+//! are in; or once the world is [`SCENE_TICK_LAG`] ticks further on; or at the end.
 //! It shows the state after the tick: poses and truth of the tick, each robot's status of the
 //! tick, the desired graph the base station published with `decided_tick` at or before it.
 //!
@@ -411,7 +411,11 @@ impl SceneBuilder {
             // The world publishes a tick's truth before the tick, but the recorder may take it
             // after the statuses.
             let truth_in = f.truth.is_some() || self.layout.drone_state.is_none();
-            let complete = truth_in && f.world.as_ref().is_some_and(|w| f.statuses.iter().enumerate().all(|(i, s)| s.is_some() || !w.alive.contains(&(i + 1))));
+            // The station publishes a graph once it has a tick's statuses: while it keeps up (its
+            // newest graph is of the tick before), a tick waits for its own, so that a decision
+            // taken at the tick shows in it whatever the order the recorder took them in.
+            let graph_in = self.graphs.last().and_then(|g| g.graph.decided_tick).is_none_or(|d| d + 1 != tick);
+            let complete = truth_in && graph_in && f.world.as_ref().is_some_and(|w| f.statuses.iter().enumerate().all(|(i, s)| s.is_some() || !w.alive.contains(&(i + 1))));
             if !(all || complete || overtaken) {
                 break;
             }

@@ -309,3 +309,35 @@ fn a_tick_whose_truth_the_recorder_takes_after_the_statuses_waits_for_it() {
     let (_, m) = out.iter().find(|(t, _)| t == "/scene/drones").expect("tick 0 complete with its truth");
     assert_eq!(PosesInFrame::decode(m.data.as_slice()).unwrap().poses.len(), 5, "the drones are drawn");
 }
+
+#[test]
+fn a_tick_waits_for_the_graph_the_station_decides_at_it_while_the_station_keeps_up() {
+    let s = scenario();
+    let mut b = SceneBuilder::new(&s);
+    let all: Vec<usize> = (1..=9).collect();
+    let initial: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
+    let mut second = initial.clone();
+    second.push([5, 8]);
+    let mut complete = |b: &mut SceneBuilder, tick| {
+        b.handle(&world(&s, tick, &all));
+        b.handle(&truth(&s, tick));
+        for i in 1..=9 {
+            b.handle(&status(i, tick, &[1], &[], vec![]));
+        }
+        drain(b)
+    };
+    b.handle(&graph(1, Some(0), &initial));
+    assert!(!complete(&mut b, 0).is_empty(), "tick 0 has its graph");
+    assert!(complete(&mut b, 1).is_empty(), "the station keeps up: tick 1 waits for its graph");
+    // The station decides epoch 2 at tick 1; the recorder takes it after the statuses.
+    b.handle(&graph(2, Some(1), &second));
+    let out = drain(&mut b);
+    assert_eq!(meta(entity(&team_at(&out, 1), "edges/added"), "edges"), "(5,8)");
+    // A station that stopped (its newest graph is of tick 1) holds up the tick after it until the
+    // world is far enough ahead, and no later tick after that.
+    for tick in 2..2 + SCENE_TICK_LAG {
+        assert!(complete(&mut b, tick).is_empty(), "tick {tick} waits behind tick 2");
+    }
+    let ticks: std::collections::BTreeSet<u64> = complete(&mut b, 2 + SCENE_TICK_LAG).iter().map(|(_, m)| m.tick).collect();
+    assert_eq!(ticks, (2..=2 + SCENE_TICK_LAG).collect());
+}
