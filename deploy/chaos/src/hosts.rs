@@ -36,6 +36,13 @@ use team_model::Scenario;
 /// cost 12.
 const MAX_DEADLINE_MISSES: u64 = 60;
 
+/// Ticks a `partition-long` run goes on past the scenario's end, so that its cut robots are back
+/// before the world finishes: their link returns up to 4 s after they were declared lost, and
+/// rejoining takes up to one more tick deadline (~6 s), while the team without them can run a tick
+/// in 8 ms (in one CI run 217 ticks in 1.8 s, the world finishing 0.26 s after the link came
+/// back): 10 s at 8 ms a tick.
+const PARTITION_LONG_EXTRA_TICKS: i64 = 1250;
+
 /// What a run does to the hosts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum)]
 pub enum HostFaultKind {
@@ -202,7 +209,18 @@ pub(crate) fn execute_host_run(setup: &HostSetup, reference: &Reference, plan: H
         return o;
     }
     let script = dir.join("faults.json").display().to_string();
-    let (scenario, layout) = (setup.scenario_path.display().to_string(), setup.layout.display().to_string());
+    let scenario = if o.plan.kind == HostFaultKind::PartitionLong {
+        match extended_scenario(setup.scenario_path, PARTITION_LONG_EXTRA_TICKS, &dir.join("scenario.toml")) {
+            Ok(path) => path,
+            Err(e) => {
+                o.failures.push(e);
+                return o;
+            }
+        }
+    } else {
+        setup.scenario_path.to_path_buf()
+    };
+    let (scenario, layout) = (scenario.display().to_string(), setup.layout.display().to_string());
     let mut child = match RunChild::start(setup.resmon, &dir.join("run"), &prefix, &[&scenario, "--mode", "lockstep", "--hosts", &layout, "--faults", &script], &[]) {
         Ok(c) => c,
         Err(e) => {
@@ -223,6 +241,18 @@ pub(crate) fn execute_host_run(setup: &HostSetup, reference: &Reference, plan: H
     }
     o.wall_s = started.elapsed().as_secs_f64();
     o
+}
+
+/// Writes to `to` the scenario at `from` with `extra` more ticks (and no more failures).
+fn extended_scenario(from: &Path, extra: i64, to: &Path) -> Result<PathBuf, String> {
+    let text = std::fs::read_to_string(from).map_err(|e| format!("cannot read {}: {e}", from.display()))?;
+    let mut doc: toml::Table = text.parse().map_err(|e| format!("{}: {e}", from.display()))?;
+    let ticks = doc.get_mut("team").and_then(|t| t.get_mut("ticks")).ok_or_else(|| format!("{}: no [team] ticks", from.display()))?;
+    let n = ticks.as_integer().ok_or_else(|| format!("{}: [team] ticks is not an integer", from.display()))?;
+    *ticks = toml::Value::Integer(n + extra);
+    let out = toml::to_string(&doc).map_err(|e| format!("cannot write the scenario: {e}"))?;
+    std::fs::write(to, out).map_err(|e| format!("cannot write {}: {e}", to.display()))?;
+    Ok(to.to_path_buf())
 }
 
 /// Processes (any mentioning the prefix: the tunnels carry it only inside their arguments),
@@ -464,6 +494,19 @@ mod tests {
     fn roles() -> LayoutRoles {
         let layout = HostLayout::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/launch/hosts-chaos.toml")).unwrap();
         LayoutRoles::of(&layout)
+    }
+
+    #[test]
+    fn a_long_partition_runs_on_an_extended_scenario_with_the_same_failures() {
+        let dir = tempfile::tempdir().unwrap();
+        let from = dir.path().join("paper.toml");
+        std::fs::write(&from, team_model::embedded::PAPER.toml).unwrap();
+        let to = extended_scenario(&from, PARTITION_LONG_EXTRA_TICKS, &dir.path().join("long.toml")).unwrap();
+        let (a, b) = (Scenario::load(&from).unwrap(), Scenario::load(&to).unwrap());
+        assert_eq!(b.file.team.ticks, a.file.team.ticks + PARTITION_LONG_EXTRA_TICKS as u64);
+        assert_eq!(b.file.failures, a.file.failures);
+        std::fs::write(&from, "[team]\nrobots = 3\n").unwrap();
+        assert!(extended_scenario(&from, 1, &to).unwrap_err().contains("no [team] ticks"));
     }
 
     #[test]
