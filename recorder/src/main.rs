@@ -79,18 +79,19 @@ impl Inboxes {
         ]
     }
 
-    /// Hands everything pending on every channel to the core, and its captures to the writer.
-    /// World ticks first: they stamp the reports and acks that follow.
+    /// Hands everything pending on every channel to the core, and its captures to the writer in
+    /// one batch. World ticks first: they stamp the reports and acks that follow.
     fn drain(&self, ctx: &ipc_types::ValidationContext, core: &mut RecorderCore, w: &WriterThread<BufWriter<File>>) {
-        self.ticks.drain(ctx, |m| { core.handle_world_tick(m); w.queue(core) });
-        self.truth.drain(ctx, |m| { core.handle_world_truth(m); w.queue(core) });
-        self.graphs.drain(ctx, |m| { core.handle_desired_graph(m); w.queue(core) });
-        self.decisions.drain(ctx, |m| { core.handle_decision(m); w.queue(core) });
-        self.reports.drain(ctx, |m| { core.handle_fault_report(m); w.queue(core) });
-        self.acks.drain(ctx, |m| { core.handle_fault_ack(m); w.queue(core) });
-        self.measurements.drain(ctx, |m| { core.handle_measurement(m); w.queue(core) });
-        self.commands.drain(ctx, |m| { core.handle_command(m); w.queue(core) });
-        self.statuses.drain(ctx, |m| { core.handle_status(m); w.queue(core) });
+        self.ticks.drain(ctx, |m| core.handle_world_tick(m));
+        self.truth.drain(ctx, |m| core.handle_world_truth(m));
+        self.graphs.drain(ctx, |m| core.handle_desired_graph(m));
+        self.decisions.drain(ctx, |m| core.handle_decision(m));
+        self.reports.drain(ctx, |m| core.handle_fault_report(m));
+        self.acks.drain(ctx, |m| core.handle_fault_ack(m));
+        self.measurements.drain(ctx, |m| core.handle_measurement(m));
+        self.commands.drain(ctx, |m| core.handle_command(m));
+        self.statuses.drain(ctx, |m| core.handle_status(m));
+        w.queue(core);
     }
 }
 

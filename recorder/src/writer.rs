@@ -6,11 +6,13 @@ use crate::core::{RecorderCore, Refused};
 use crate::live::LiveScene;
 use crate::scene::SceneBuilder;
 use crate::{Captured, RECORDING_FILE, RUN_METADATA, RecordingWriter};
-use crossbeam::channel::{Receiver, Sender, TrySendError};
+use crossbeam::channel::{Receiver, Sender};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use tracing::{error, warn};
@@ -24,9 +26,14 @@ pub struct Scene {
     pub live: Option<LiveScene>,
 }
 
-/// A recording being written on its own thread.
+/// A recording being written on its own thread. The captures go over in batches, one per
+/// [`Self::queue`] (the recorder drains every channel once a tick): handing them over one by one
+/// woke the thread, or made it spin and yield, once per message.
 pub struct WriterThread<W: Write + Seek> {
-    tx: Sender<Captured>,
+    tx: Sender<Vec<Captured>>,
+    /// Messages handed over and not yet written.
+    pending: Arc<AtomicUsize>,
+    capacity: usize,
     thread: JoinHandle<(RecordingWriter<W>, u64)>,
 }
 
@@ -48,19 +55,34 @@ impl<W: Write + Seek + Send + 'static> WriterThread<W> {
     /// Starts writing to `writer` what [`Self::queue`] hands over, holding at most `capacity`
     /// messages not yet written, and the scene built from them (its channels already added).
     pub fn spawn(writer: RecordingWriter<W>, scene: Option<Scene>, capacity: usize) -> std::io::Result<Self> {
-        let (tx, rx) = crossbeam::channel::bounded(capacity);
-        let thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || write_loop(writer, scene, rx))?;
-        Ok(Self { tx, thread })
+        // Unbounded: `pending` bounds the messages.
+        let (tx, rx) = crossbeam::channel::unbounded();
+        let pending = Arc::new(AtomicUsize::new(0));
+        let written = pending.clone();
+        let thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || write_loop(writer, scene, rx, &written))?;
+        Ok(Self { tx, pending, capacity, thread })
     }
 
-    /// Hands over the core's captures without waiting; the core counts the ones refused.
+    /// Hands over the core's captures, in one batch, without waiting; the core counts the ones
+    /// refused (those beyond the capacity).
     pub fn queue(&self, core: &mut RecorderCore) {
+        let room = self.capacity.saturating_sub(self.pending.load(Ordering::Acquire));
+        let mut batch = Vec::new();
         while let Some(c) = core.poll_capture() {
-            match self.tx.try_send(c) {
-                Ok(()) => {}
-                Err(TrySendError::Full(_)) => core.handle_refused(Refused::QueueFull),
-                Err(TrySendError::Disconnected(_)) => core.handle_refused(Refused::WriterGone),
+            if batch.len() < room {
+                batch.push(c);
+            } else {
+                core.handle_refused(Refused::QueueFull);
             }
+        }
+        if batch.is_empty() {
+            return;
+        }
+        let n = batch.len();
+        self.pending.fetch_add(n, Ordering::AcqRel);
+        if self.tx.send(batch).is_err() {
+            self.pending.fetch_sub(n, Ordering::AcqRel);
+            (0..n).for_each(|_| core.handle_refused(Refused::WriterGone));
         }
     }
 
@@ -88,7 +110,7 @@ pub(crate) fn lower_priority() {
     }
 }
 
-fn write_loop<W: Write + Seek>(mut writer: RecordingWriter<W>, mut scene: Option<Scene>, rx: Receiver<Captured>) -> (RecordingWriter<W>, u64) {
+fn write_loop<W: Write + Seek>(mut writer: RecordingWriter<W>, mut scene: Option<Scene>, rx: Receiver<Vec<Captured>>, pending: &AtomicUsize) -> (RecordingWriter<W>, u64) {
     lower_priority();
     let mut failures = 0u64;
     let mut fail = |e: crate::RecordingError| {
@@ -97,14 +119,17 @@ fn write_loop<W: Write + Seek>(mut writer: RecordingWriter<W>, mut scene: Option
         }
         failures += 1;
     };
-    for c in rx.iter() {
-        if let Err(e) = writer.write(&c) {
-            fail(e);
+    for batch in rx.iter() {
+        for c in &batch {
+            if let Err(e) = writer.write(c) {
+                fail(e);
+            }
+            if let Some(scene) = &mut scene {
+                scene.builder.handle(c);
+                write_scene(&mut writer, scene, &mut fail);
+            }
         }
-        if let Some(scene) = &mut scene {
-            scene.builder.handle(&c);
-            write_scene(&mut writer, scene, &mut fail);
-        }
+        pending.fetch_sub(batch.len(), Ordering::AcqRel);
     }
     if let Some(mut scene) = scene {
         scene.builder.finish();
@@ -124,5 +149,54 @@ fn write_scene<W: Write + Seek>(writer: &mut RecordingWriter<W>, scene: &mut Sce
         if let Some(live) = &mut scene.live {
             live.log(&m);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::RecorderConfig;
+    use ipc_types::{Channel, ValidationContext, WorldTick};
+    use std::io::Cursor;
+    use std::time::Instant;
+
+    fn core_with_ticks(ticks: u64) -> RecorderCore {
+        let ctx = ValidationContext::new(2, 3, 6, 8).expect("valid context");
+        let mut core = RecorderCore::new(RecorderConfig { robots: 2, ctx, stats_wait: Duration::from_secs(1) }, Instant::now());
+        for tick in 0..ticks {
+            let mut t = Box::new(WorldTick::zeroed());
+            t.tick = tick;
+            core.handle_world_tick(&t);
+        }
+        core
+    }
+
+    #[test]
+    fn a_batch_beyond_the_capacity_is_refused_and_counted_and_the_rest_is_written() {
+        let mut core = core_with_ticks(5);
+        let writer = RecordingWriter::create(Cursor::new(Vec::new()), 0.033).unwrap();
+        let thread = WriterThread::spawn(writer, None, 3).unwrap();
+        thread.queue(&mut core);
+        let (writer, failures) = thread.finish(|| {}).unwrap();
+        assert_eq!((writer.written(Channel::WorldTick), failures), (3, 0));
+        let ending = core.ending(&[], |_| 0, 0, (0.0, 0)).unwrap();
+        assert_eq!(ending.recorder["queue_full"].as_str(), "2");
+    }
+
+    #[test]
+    fn every_batch_within_the_capacity_is_written() {
+        let writer = RecordingWriter::create(Cursor::new(Vec::new()), 0.033).unwrap();
+        let thread = WriterThread::spawn(writer, None, 1000).unwrap();
+        let mut core = core_with_ticks(0);
+        for tick in 0..50 {
+            let mut t = Box::new(WorldTick::zeroed());
+            t.tick = tick;
+            core.handle_world_tick(&t);
+            thread.queue(&mut core);
+        }
+        let (writer, _) = thread.finish(|| {}).unwrap();
+        assert_eq!(writer.written(Channel::WorldTick), 50);
+        let ending = core.ending(&[], |_| 0, 0, (0.0, 0)).unwrap();
+        assert_eq!(ending.recorder["queue_full"].as_str(), "0");
     }
 }

@@ -318,7 +318,7 @@ fn a_tick_waits_for_the_graph_the_station_decides_at_it_while_the_station_keeps_
     let initial: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
     let mut second = initial.clone();
     second.push([5, 8]);
-    let mut complete = |b: &mut SceneBuilder, tick| {
+    let complete = |b: &mut SceneBuilder, tick| {
         b.handle(&world(&s, tick, &all));
         b.handle(&truth(&s, tick));
         for i in 1..=9 {
