@@ -27,6 +27,27 @@ fn graph(epoch: u64, decided: Option<u64>, edges: &[[usize; 2]]) -> Captured {
     Captured::new(Payload::DesiredGraph(g), decided.unwrap_or(0))
 }
 
+/// The paper's initial graph, 1-based, and the same with each of `more` added in turn.
+fn initial_edges_and(s: &Scenario, more: &[[usize; 2]]) -> Vec<Vec<[usize; 2]>> {
+    let mut edges: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
+    let mut out = vec![edges.clone()];
+    for &e in more {
+        edges.push(e);
+        out.push(edges.clone());
+    }
+    out
+}
+
+/// The world's tick and truth, and every robot's status of it; what goes out then.
+fn complete_tick(b: &mut SceneBuilder, s: &Scenario, tick: u64) -> Vec<(String, SceneMessage)> {
+    b.handle(&world(s, tick, &(1..=9).collect::<Vec<_>>()));
+    b.handle(&truth(s, tick));
+    for i in 1..=9 {
+        b.handle(&status(i, tick, &[1], &[], vec![]));
+    }
+    drain(b)
+}
+
 fn drain(b: &mut SceneBuilder) -> Vec<(String, SceneMessage)> {
     let topics: Vec<String> = b.channels().iter().map(|c| c.topic.clone()).collect();
     std::iter::from_fn(|| b.poll_message()).map(|m| (topics[m.channel].clone(), m)).collect()
@@ -256,30 +277,20 @@ fn a_status_or_the_truth_received_before_the_worlds_tick_belongs_to_that_tick() 
 fn a_graph_republished_every_tick_keeps_what_its_epoch_added_and_old_graphs_are_forgotten() {
     let s = scenario();
     let mut b = SceneBuilder::new(&s);
-    let all: Vec<usize> = (1..=9).collect();
-    let initial: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
-    let mut second = initial.clone();
-    second.push([5, 8]);
-    let mut third = second.clone();
-    third.push([3, 5]);
+    let graphs = initial_edges_and(&s, &[[5, 8], [3, 5]]);
     // As in lockstep: the station republishes the graph in force with every tick's decided tick;
     // epoch 2 is decided at tick 100, epoch 3 at tick 300.
     let (ticks, mut longest) = (400u64, 0);
     let mut out = Vec::new();
-    b.handle(&graph(1, None, &initial));
+    b.handle(&graph(1, None, &graphs[0]));
     for tick in 0..ticks {
-        let (epoch, edges) = match tick {
-            0..100 => (1, &initial),
-            100..300 => (2, &second),
-            _ => (3, &third),
+        let epoch = match tick {
+            0..100 => 1,
+            100..300 => 2,
+            _ => 3,
         };
-        b.handle(&graph(epoch, Some(tick), edges));
-        b.handle(&world(&s, tick, &all));
-        b.handle(&truth(&s, tick));
-        for i in 1..=9 {
-            b.handle(&status(i, tick, &[1], &[], vec![]));
-        }
-        out.extend(drain(&mut b));
+        b.handle(&graph(epoch, Some(tick), &graphs[epoch as usize - 1]));
+        out.extend(complete_tick(&mut b, &s, tick));
         longest = longest.max(b.graphs.len());
     }
     assert!(longest <= SCENE_TICK_LAG as usize + 2, "{longest} graphs kept at once");
@@ -314,23 +325,13 @@ fn a_tick_whose_truth_the_recorder_takes_after_the_statuses_waits_for_it() {
 fn a_tick_waits_for_the_graph_the_station_decides_at_it_while_the_station_keeps_up() {
     let s = scenario();
     let mut b = SceneBuilder::new(&s);
-    let all: Vec<usize> = (1..=9).collect();
-    let initial: Vec<[usize; 2]> = s.initial_graph.edges().into_iter().map(|(i, j)| [i + 1, j + 1]).collect();
-    let mut second = initial.clone();
-    second.push([5, 8]);
-    let complete = |b: &mut SceneBuilder, tick| {
-        b.handle(&world(&s, tick, &all));
-        b.handle(&truth(&s, tick));
-        for i in 1..=9 {
-            b.handle(&status(i, tick, &[1], &[], vec![]));
-        }
-        drain(b)
-    };
-    b.handle(&graph(1, Some(0), &initial));
+    let graphs = initial_edges_and(&s, &[[5, 8]]);
+    let complete = |b: &mut SceneBuilder, tick| complete_tick(b, &s, tick);
+    b.handle(&graph(1, Some(0), &graphs[0]));
     assert!(!complete(&mut b, 0).is_empty(), "tick 0 has its graph");
     assert!(complete(&mut b, 1).is_empty(), "the station keeps up: tick 1 waits for its graph");
     // The station decides epoch 2 at tick 1; the recorder takes it after the statuses.
-    b.handle(&graph(2, Some(1), &second));
+    b.handle(&graph(2, Some(1), &graphs[1]));
     let out = drain(&mut b);
     assert_eq!(meta(entity(&team_at(&out, 1), "edges/added"), "edges"), "(5,8)");
     // A station that stopped (its newest graph is of tick 1) holds up the tick after it until the
