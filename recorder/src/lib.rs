@@ -8,8 +8,8 @@
 //! but it publishes how far it has received ([`ipc_types::RecorderProgress`]) and in lockstep
 //! the world keeps at most [`ipc_types::RECORDER_LAG_TICKS`] ticks ahead of it: a recorder the
 //! scheduler starves holds the loop back rather than have its iceoryx2 queues overrun. A
-//! receiving thread copies each message into a bounded queue and a lower-priority thread encodes
-//! and writes; when the queue is full, or a publisher's iceoryx2 queue overflowed (realtime, or a
+//! receiving thread copies the messages of each drain, as one batch, into a queue bounded in
+//! messages, and a lower-priority thread encodes and writes; when the queue is full, or a publisher's iceoryx2 queue overflowed (realtime, or a
 //! recorder behind for a whole deadline: a gap in the world's tick sequence), messages are dropped
 //! and counted in `RUN_DIR/data/recorder.stats.json`.
 //!

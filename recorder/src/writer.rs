@@ -1,6 +1,6 @@
-//! The writer thread: encodes and writes what a bounded queue hands it, and the scene built from
-//! it (to the file and, if served, to the live viewers), at a lower priority than the receiving
-//! thread, so that the control loop's processes go first.
+//! The writer thread: encodes and writes the batches a queue bounded in messages hands it, and
+//! the scene built from them (to the file and, if served, to the live viewers), at a lower
+//! priority than the receiving thread, so that the control loop's processes go first.
 
 use crate::core::{RecorderCore, Refused};
 use crate::live::LiveScene;
