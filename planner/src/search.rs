@@ -584,6 +584,7 @@ impl<'e, 'a> Searcher<'e, 'a> {
     fn cover_optimum(&mut self) -> Option<(f64, Vec<usize>)> {
         let blind = self.ev.blind.clone();
         let r = blind.len();
+        // With no partners yet, `cover_fits` checks only the number of robots.
         if self.ev.base_disconnected || r == 0 || r != self.budget || !cover_fits(r, &[]) {
             return None;
         }
