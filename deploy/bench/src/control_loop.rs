@@ -58,9 +58,13 @@ pub const MIN_SPACING: f64 = 0.25;
 const MAX_SPACING: f64 = 0.35;
 /// Distance of the outermost robots from the arena walls (m).
 const WALL_MARGIN: f64 = 0.2;
-/// How often the sampler looks at /dev/shm. The services' files live as long as the run, so a
-/// slow sampler sees their peak; scanning every 5 ms cost the 64-robot run a tenth of a core.
+/// How often the sampler looks at /dev/shm at most. The services' files live as long as the
+/// run, so a slow sampler sees their peak.
 const SAMPLE_PERIOD: Duration = Duration::from_millis(50);
+/// ... and at least this many times its last scan's duration apart: the benchmark must not take
+/// the CPU it measures (a 64-robot run has thousands of files, a scan takes milliseconds, and
+/// scans every 50 ms took 5 % of the machine's samples in a perf profile of the run).
+const SAMPLE_DUTY_INVERSE: u32 = 100;
 
 /// `resmon bench loop`.
 #[derive(Debug, Clone, clap::Args)]
@@ -337,10 +341,11 @@ impl Sampler {
         let handle = std::thread::spawn(move || {
             let mut s = Sampled::default();
             while !stop_flag.load(Ordering::Relaxed) {
+                let scan = Instant::now();
                 let (size, allocated) = sys::shared_memory_of(Path::new("/dev/shm"), &file_prefix);
                 s.shm_bytes = s.shm_bytes.max(size);
                 s.shm_allocated_bytes = s.shm_allocated_bytes.max(allocated);
-                std::thread::sleep(SAMPLE_PERIOD);
+                sleep_unless_stopped(&stop_flag, SAMPLE_PERIOD.max(scan.elapsed() * SAMPLE_DUTY_INVERSE));
             }
             s
         });
@@ -350,6 +355,19 @@ impl Sampler {
     fn finish(self) -> Sampled {
         self.stop.store(true, Ordering::Relaxed);
         self.handle.join().unwrap_or_default()
+    }
+}
+
+/// Sleeps for `d`, in steps of [`SAMPLE_PERIOD`], until `stop` is set: a run's end does not wait
+/// for a long pause between scans.
+fn sleep_unless_stopped(stop: &AtomicBool, d: Duration) {
+    let until = Instant::now() + d;
+    while !stop.load(Ordering::Relaxed) {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return;
+        }
+        std::thread::sleep(left.min(SAMPLE_PERIOD));
     }
 }
 
