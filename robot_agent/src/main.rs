@@ -3,9 +3,9 @@
 
 use clap::Parser;
 use iceoryx2::prelude::*;
-use runtime::records::{agent_process, data_path, AgentRecord, JsonlWriter, ProcessStats};
+use runtime::records::{agent_process, data_path, own_cpu_and_sleeps, AgentRecord, JsonlWriter, ProcessStats};
 use runtime::shell::{init_logging, CommonArgs, ProcessShell};
-use runtime::wait::{WaitEnd, WaitPace};
+use runtime::wait::{WaitCounts, WaitEnd, WaitPace};
 use ipc_types::{AgentStatus, DesiredGraph, FaultAck, FaultReport, SharedMeasurement, VelocityCommand, WorldTick};
 use runtime::{Doorbell, Inbox, Outbox, SenderInboxes};
 use robot_agent::agent::{AgentCore, AgentState};
@@ -39,8 +39,8 @@ struct Outlets {
     report: Outbox<FaultReport>,
     records: JsonlWriter,
     state_path: PathBuf,
-    /// CPU time used when the first tick began.
-    cpu_ms_at_first_tick: Option<f64>,
+    /// CPU time, sleeps and waits when the first tick began.
+    at_first_tick: Option<(f64, u64, WaitCounts)>,
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -63,7 +63,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         report: Outbox::create(&shell.node, &shell.names, &ctx)?,
         records: JsonlWriter::append(&records_path)?,
         state_path,
-        cpu_ms_at_first_tick: None,
+        at_first_tick: None,
     };
     let ticks_in = Inbox::<WorldTick>::create(&shell.node, &shell.names, &ctx)?;
     // Connected to the measurement services of our graph neighbours only (followed as the graph
@@ -90,7 +90,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let config = AgentConfig { mode: shell.args.mode, deadline: shell.deadline(), bridged: shell.bridged() };
     let mut agent = AgentProtocol::new(core, s.robot_count(), config, Instant::now());
     let share_waiter = if agent.share_wait_yields() { share_waiter.yielding_while_others_run() } else { share_waiter };
-    carry_out(&mut agent, &mut out)?;
+    carry_out(&mut agent, &mut out, || tick_waiter.counts().plus(share_waiter.counts()))?;
     shell.signal_ready()?;
     // Where a (re)start's time goes: the scenario, node and config; the predecessor's files; the
     // iceoryx2 ports (a service each, one per graph neighbour among them).
@@ -102,6 +102,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     while let Some(deadline) = agent.poll_timeout() {
         let end = if agent.waiting_for() == Waiting::Tick {
             let end = tick_waiter.wait_until_paced(deadline, &mut tick_pace, || {
+                // A quick look again between yields looks for the tick alone: the rest is done
+                // at the wait's first look, after each wake-up or timeout, and once the tick is
+                // here (graphs and acks matter only then).
+                if tick_waiter.look_after_yield() {
+                    ticks_in.drain(&ctx, |t| agent.handle_world_tick(t));
+                    if !agent.tick_pending() {
+                        return false;
+                    }
+                }
                 // A restarted neighbour gets our last measurement, and a restarted base station
                 // our last status and reports, from the history.
                 let _ = (out.share.update_connections(), out.status.update_connections(), out.report.update_connections());
@@ -124,7 +133,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // agent's CPU at N = 64 when it ran on every wake-up of this wait): only once
                 // a tick is here.
                 if agent.shares_wanted() != 0 {
-                    shares_in.drain_from(&ctx, agent.shares_wanted(), |m| agent.handle_share(m));
+                    shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| take_share(&mut agent, m));
                 }
                 agent.ready()
             })?;
@@ -135,7 +144,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // A restarted neighbour gets our measurement of this tick from the history.
                 let _ = out.share.update_connections();
                 // Only the neighbours still missing: the others sent theirs of this tick.
-                shares_in.drain_from(&ctx, agent.shares_wanted(), |m| agent.handle_share(m));
+                shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| take_share(&mut agent, m));
                 agent.ready()
             })?
         };
@@ -144,12 +153,18 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             WaitEnd::Deadline => agent.handle_timeout(Instant::now())?,
             WaitEnd::Ready => agent.advance(Instant::now())?,
         }
-        carry_out(&mut agent, &mut out)?;
+        carry_out(&mut agent, &mut out, || tick_waiter.counts().plus(share_waiter.counts()))?;
     }
     out.records.flush()?;
-    let loop_cpu_ms = out.cpu_ms_at_first_tick.map(|at_start| runtime::records::own_resource_usage().0 - at_start);
+    let (cpu_ms, sleeps) = own_cpu_and_sleeps();
+    let waits = tick_waiter.counts().plus(share_waiter.counts());
     let (deadline_misses, qp_fallbacks) = (agent.deadline_misses(), agent.core().qp_fallbacks());
-    let mut stats = ProcessStats { process: agent_process(robot), deadline_misses, qp_fallbacks, loop_cpu_ms, ..Default::default() };
+    let mut stats = ProcessStats { process: agent_process(robot), deadline_misses, qp_fallbacks, ..Default::default() };
+    if let Some((cpu_at, sleeps_at, waits_at)) = out.at_first_tick {
+        stats.loop_cpu_ms = Some(cpu_ms - cpu_at);
+        stats.loop_sleeps = Some(sleeps - sleeps_at);
+        stats.loop_waits = Some(waits.since(waits_at));
+    }
     for st in [ticks_in.stats(), shares_in.stats(), doorbell.stats(), graphs_in.stats(), acks_in.stats()] {
         stats.absorb(&st);
     }
@@ -157,12 +172,22 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Sends, records and saves what the agent asks for.
-fn carry_out(agent: &mut AgentProtocol, out: &mut Outlets) -> Result<(), Box<dyn std::error::Error>> {
+/// Hands a neighbour's measurement to the agent: the robots whose measurements it still wants.
+fn take_share(agent: &mut AgentProtocol, m: &SharedMeasurement) -> u128 {
+    agent.handle_share(m);
+    agent.shares_wanted()
+}
+
+/// Sends, records and saves what the agent asks for; `waits` are the counts so far of the
+/// agent's waits.
+fn carry_out(agent: &mut AgentProtocol, out: &mut Outlets, waits: impl Fn() -> WaitCounts) -> Result<(), Box<dyn std::error::Error>> {
     while let Some(o) = agent.poll_output() {
         match o {
             Output::Share { to } => {
-                out.cpu_ms_at_first_tick.get_or_insert_with(|| runtime::records::own_resource_usage().0);
+                out.at_first_tick.get_or_insert_with(|| {
+                    let (cpu_ms, sleeps) = own_cpu_and_sleeps();
+                    (cpu_ms, sleeps, waits())
+                });
                 out.share.send_to(agent.share(), to).map(drop)?
             }
             Output::ShareAgain { to } => {

@@ -269,11 +269,11 @@ impl AgentProtocol {
         self.input.pending
     }
 
-    /// The followed robots whose measurements to take now: all once a tick is pending (they
-    /// come only after the tick), then the fused neighbours still missing.
+    /// The followed robots whose measurements to take now: once a tick is pending (they come
+    /// only after the tick) all not yet heard at it, then the fused neighbours still missing.
     pub fn shares_wanted(&self) -> u128 {
         match &self.phase {
-            Phase::Tick { .. } if self.input.pending => u128::MAX,
+            Phase::Tick { .. } if self.input.pending => !self.heard(self.input.tick),
             Phase::Shares { tick, expected_mask, .. } => expected_mask & !self.heard(*tick),
             _ => 0,
         }

@@ -89,6 +89,12 @@ pub struct ProcessStats {
     /// of `cpu_ms`, without start-up.
     #[serde(default)]
     pub loop_cpu_ms: Option<f64>,
+    /// Agents: voluntary context switches from the first tick on: how often the process slept.
+    #[serde(default)]
+    pub loop_sleeps: Option<u64>,
+    /// Agents: what their waits did from the first tick on.
+    #[serde(default)]
+    pub loop_waits: Option<crate::wait::WaitCounts>,
     /// The world only: wall time of each lockstep tick, from publishing it to every answer.
     #[serde(default)]
     pub tick_latency_us: Option<LatencySummary>,
@@ -121,16 +127,28 @@ impl LatencySummary {
 
 /// (CPU milliseconds, peak RSS KiB) of the calling process, from getrusage(2).
 pub fn own_resource_usage() -> (f64, u64) {
-    // SAFETY: getrusage only writes the struct we pass.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return (0.0, 0);
-    }
-    let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
+    let Some(u) = rusage() else { return (0.0, 0) };
     // Linux carries ru_maxrss over execve from the pre-exec image (a child of a large
     // supervisor would report the supervisor's size); VmHWM belongs to this image only.
     let peak_kib = peak_resident_kib().unwrap_or(u.ru_maxrss.max(0) as u64);
-    (ms(u.ru_utime) + ms(u.ru_stime), peak_kib)
+    (cpu_ms(&u), peak_kib)
+}
+
+/// This process's CPU time (user + system, milliseconds) and voluntary context switches (each
+/// a sleep: a wait that blocked) so far.
+pub fn own_cpu_and_sleeps() -> (f64, u64) {
+    rusage().map_or((0.0, 0), |u| (cpu_ms(&u), u.ru_nvcsw.max(0) as u64))
+}
+
+fn rusage() -> Option<libc::rusage> {
+    // SAFETY: getrusage only writes the struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    (unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0).then_some(u)
+}
+
+fn cpu_ms(u: &libc::rusage) -> f64 {
+    let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
+    ms(u.ru_utime) + ms(u.ru_stime)
 }
 
 /// `VmHWM` of /proc/self/status: this process image's peak resident memory, KiB.

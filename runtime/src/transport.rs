@@ -5,6 +5,7 @@
 
 use core::cell::RefCell;
 use core::fmt::Debug;
+use std::ops::ControlFlow;
 use std::collections::BTreeMap;
 use std::error::Error as StdError;
 
@@ -590,7 +591,10 @@ impl<T: Message> Inbox<T> {
     /// attached to a WaitSet.
     pub fn drain<F: FnMut(&T)>(&self, ctx: &ValidationContext, mut on_message: F) -> usize {
         let mut round = InboxStats::default();
-        drain_subscriber(&self.subscriber, self.max_per_drain, &mut round, |msg: &T| msg.validate(ctx), &mut on_message);
+        drain_subscriber(&self.subscriber, self.max_per_drain, &mut round, |msg: &T| msg.validate(ctx), &mut |msg: &T| {
+            on_message(msg);
+            ControlFlow::Continue(())
+        });
         let delivered = round.delivered as usize;
         self.stats.borrow_mut().add(round);
         delivered
@@ -699,13 +703,14 @@ fn max_per_drain(qos: &PubSubQos) -> usize {
 }
 
 /// Receives up to `max` samples from `subscriber`, hands those `accept` passes to `on_message`
-/// and counts everything in `round`. Stops at the first receive failure.
+/// and counts everything in `round`. Stops at the first receive failure, and after a sample for
+/// which `on_message` breaks.
 fn drain_subscriber<T: Message>(
     subscriber: &Subscriber<ipc::Service, T, ()>,
     max: usize,
     round: &mut InboxStats,
     accept: impl Fn(&T) -> Result<(), InvalidMessage>,
-    on_message: &mut impl FnMut(&T),
+    on_message: &mut impl FnMut(&T) -> ControlFlow<()>,
 ) {
     for _ in 0..max {
         match subscriber.receive() {
@@ -714,8 +719,10 @@ fn drain_subscriber<T: Message>(
                 let msg: &T = sample.payload();
                 match accept(msg) {
                     Ok(()) => {
-                        on_message(msg);
                         round.delivered += 1;
+                        if on_message(msg).is_break() {
+                            break;
+                        }
                     }
                     Err(e) => {
                         round.invalid += 1;
@@ -809,6 +816,18 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
     /// Like [`Self::drain`], over the followed robots in `robots` only (bit j = robot index j):
     /// a robot waiting for the last of its neighbours need not look at the others again.
     pub fn drain_from<F: FnMut(&T)>(&self, ctx: &ValidationContext, robots: u128, mut on_message: F) -> usize {
+        self.drain_wanted(ctx, robots, |msg| {
+            on_message(msg);
+            u128::MAX
+        })
+    }
+
+    /// Like [`Self::drain_from`], for a caller that takes one sample per robot: `on_message`
+    /// returns the robots still wanted after it, and a robot's queue is left as soon as its bit
+    /// is clear (a later sample of it stays queued). An agent takes each neighbour's one
+    /// measurement of a tick, and the receive that would find the queue empty walks its
+    /// connections for nothing.
+    pub fn drain_wanted(&self, ctx: &ValidationContext, robots: u128, mut on_message: impl FnMut(&T) -> u128) -> usize {
         let mut round = InboxStats::default();
         let max = max_per_drain(&self.qos);
         for (&robot, (_, subscriber)) in self.followed.borrow().iter().filter(|&(&j, _)| robots & (1u128 << j) != 0) {
@@ -820,7 +839,8 @@ impl<T: PerSenderMessage> SenderInboxes<T> {
                     Err(InvalidMessage::Mismatch { field: "robot".into(), value: msg.sender().into(), expected: robot as u64 })
                 }
             };
-            drain_subscriber(subscriber, max, &mut round, accept, &mut on_message);
+            let mut take = |msg: &T| if on_message(msg) & (1u128 << robot) == 0 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+            drain_subscriber(subscriber, max, &mut round, accept, &mut take);
         }
         let delivered = round.delivered as usize;
         self.stats.borrow_mut().add(round);

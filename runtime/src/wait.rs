@@ -4,6 +4,7 @@
 use crate::transport::{IpcError, WakeupSource};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
+use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 /// A wait spins only while its typical duration ([`WaitPace`]) is at most this many times the
@@ -50,6 +51,33 @@ pub struct Waiter<'a> {
     spin: Duration,
     /// See [`Self::yielding_while_others_run`].
     yield_while_busy: bool,
+    counts: Cell<WaitCounts>,
+    /// See [`Self::look_after_yield`].
+    after_yield: Cell<bool>,
+}
+
+/// What a [`Waiter`]'s waits did, summed over its life: the figures behind a process's CPU per
+/// tick beyond its computation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WaitCounts {
+    /// Calls of `ready()`: each a look at the wait's inputs.
+    pub looks: u64,
+    /// `sched_yield`s between looks (spinning, or yielding while others run).
+    pub yields: u64,
+    /// Waits on the WaitSet: each puts the process to sleep unless a wake-up is already pending.
+    pub blocks: u64,
+}
+
+impl WaitCounts {
+    /// The sum of two counts.
+    pub fn plus(self, other: WaitCounts) -> WaitCounts {
+        WaitCounts { looks: self.looks + other.looks, yields: self.yields + other.yields, blocks: self.blocks + other.blocks }
+    }
+
+    /// What happened since `earlier`, a count of the same waits.
+    pub fn since(self, earlier: WaitCounts) -> WaitCounts {
+        WaitCounts { looks: self.looks - earlier.looks, yields: self.yields - earlier.yields, blocks: self.blocks - earlier.blocks }
+    }
 }
 
 /// How soon a bridged process looks again after a wake-up that found its inputs incomplete:
@@ -108,7 +136,7 @@ impl<'a> Waiter<'a> {
                 Ok((guard, source))
             })
             .collect::<Result<_, IpcError>>()?;
-        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO, yield_while_busy: false })
+        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO, yield_while_busy: false, counts: Cell::default(), after_yield: Cell::new(false) })
     }
 
     /// After a wake-up that left `ready()` false, look again within `recheck` (then at doubling
@@ -145,6 +173,24 @@ impl<'a> Waiter<'a> {
         self
     }
 
+    /// Whether the look `ready()` is making follows a `sched_yield` of this wait: a quick look
+    /// again while spinning or while others run, rather than the wait's first look or one after
+    /// a wake-up or timeout. Such a look may skip what only needs doing now and then.
+    pub fn look_after_yield(&self) -> bool {
+        self.after_yield.get()
+    }
+
+    /// What this waiter's waits did so far.
+    pub fn counts(&self) -> WaitCounts {
+        self.counts.get()
+    }
+
+    fn count(&self, f: impl FnOnce(&mut WaitCounts)) {
+        let mut c = self.counts.get();
+        f(&mut c);
+        self.counts.set(c);
+    }
+
     /// Consumes the wake-ups of every source (see the type's documentation).
     fn sweep(&self) {
         for (_, source) in &self.attached {
@@ -168,8 +214,13 @@ impl<'a> Waiter<'a> {
         let mut last_sweep = started;
         let spin_until = spins(self.spin, pace).then(|| started + self.spin);
         let mut yield_until = self.yield_while_busy.then(|| started + WAIT_SLICE);
+        let mut after_yield = false;
         loop {
-            if ready() {
+            self.count(|c| c.looks += 1);
+            self.after_yield.set(after_yield);
+            let is_ready = ready();
+            self.after_yield.set(false);
+            if is_ready {
                 pace.record(started.elapsed());
                 return Ok(WaitEnd::Ready);
             }
@@ -177,17 +228,21 @@ impl<'a> Waiter<'a> {
             if now >= deadline {
                 return Ok(WaitEnd::Deadline);
             }
+            after_yield = true;
             if spin_until.is_some_and(|until| now < until) {
+                self.count(|c| c.yields += 1);
                 std::thread::yield_now();
                 continue;
             }
             if yield_until.is_some_and(|until| now < until) {
+                self.count(|c| c.yields += 1);
                 std::thread::yield_now();
                 if now.elapsed() < PRODUCTIVE_YIELD {
                     yield_until = None;
                 }
                 continue;
             }
+            after_yield = false;
             let mut fired = false;
             let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
                 if let Some((_, source)) = self.attached.iter().find(|(guard, _)| id.has_event_from(guard)) {
@@ -196,6 +251,7 @@ impl<'a> Waiter<'a> {
                 }
                 CallbackProgression::Continue
             };
+            self.count(|c| c.blocks += 1);
             let result = self
                 .waitset
                 .wait_and_process_once_with_timeout(on_event, (deadline - now).min(slice))

@@ -456,6 +456,33 @@ fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
 }
 
 #[test]
+fn a_spinning_wait_tells_its_looks_after_a_yield_and_counts_what_it_did() {
+    let run = new_run();
+    let node = create_node(&run.config, "spinner").expect("node");
+    let inbox = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>().expect("waitset");
+    let waiter = runtime::wait::Waiter::new(&waitset, &[&inbox]).expect("attach").spinning_for(Duration::from_millis(20));
+    // Nothing arrives: the wait spins for 20 ms (yielding between looks), then sleeps until its
+    // sweep timeouts and the deadline.
+    let mut after_yield = Vec::new();
+    let end = waiter
+        .wait_until(Instant::now() + Duration::from_millis(80), || {
+            after_yield.push(waiter.look_after_yield());
+            false
+        })
+        .expect("wait");
+    assert_eq!(end, runtime::wait::WaitEnd::Deadline);
+    assert!(!after_yield[0], "the first look follows no yield");
+    let quick = after_yield.iter().filter(|&&y| y).count();
+    assert!(quick > 0 && after_yield[1..=quick].iter().all(|&y| y), "the spin's looks come first: {after_yield:?}");
+    assert!(after_yield[quick + 1..].iter().all(|&y| !y) && after_yield.len() > quick + 1, "then looks after timeouts: {after_yield:?}");
+    assert!(!waiter.look_after_yield(), "outside a look");
+    // Each look but the first followed a yield or a wait on the WaitSet.
+    let c = waiter.counts();
+    assert_eq!((c.looks, c.yields, c.blocks), (after_yield.len() as u64, quick as u64, (after_yield.len() - quick - 1) as u64));
+}
+
+#[test]
 fn send_to_rings_only_the_doorbells_asked_for_among_those_set() {
     let run = new_run();
     let node = create_node(&run.config, "robots").expect("node");
@@ -533,12 +560,26 @@ fn sender_inboxes_receive_only_the_followed_robots() {
     assert_eq!(from_2, vec![(2, 3)], "robot 0 is not followed, robot 1 not asked for");
     assert_eq!(heard(&inbox), vec![(1, 3)], "robot 1's sample waited in its queue");
 
+    // Taking one sample per robot: a robot's queue is left once it is no longer wanted.
+    send_all(&mut outboxes, 4);
+    send_all(&mut outboxes, 5);
+    let (mut wanted, mut got) = (0b110u128, Vec::new());
+    let taken = inbox.drain_wanted(&ctx(), wanted, |m| {
+        got.push((m.robot, m.tick));
+        if m.robot == 2 {
+            wanted &= !0b100; // robot 1 stays wanted: both of its samples are taken
+        }
+        wanted
+    });
+    assert_eq!((taken, got), (3, vec![(1, 4), (1, 5), (2, 4)]));
+    assert_eq!(heard(&inbox), vec![(2, 5)], "robot 2's later sample waited in its queue");
+
     // Dropping robot 1 disconnects from its service.
     assert!(inbox.follow(&node, 0b100).expect("follow"));
-    send_all(&mut outboxes, 4);
-    assert_eq!(heard(&inbox), vec![(2, 4)]);
+    send_all(&mut outboxes, 6);
+    assert_eq!(heard(&inbox), vec![(2, 6)]);
     let stats = inbox.stats();
-    assert_eq!((stats.delivered, stats.invalid), (7, 0));
+    assert_eq!((stats.delivered, stats.invalid), (11, 0));
 }
 
 #[test]

@@ -21,6 +21,7 @@ use super::{sys, BenchError, PrefixGuard};
 use runner::RunArgs;
 use runtime::records::{agent_process, data_path, ProcessStats, BASE_STATION_PROCESS, WORLD_PROCESS};
 use runtime::shell::{validation_context, Mode};
+use runtime::wait::WaitCounts;
 use ipc_types::{iceoryx2_file_prefix, SharedMeasurement, WorldTick};
 use runtime::{Doorbell, Inbox, Outbox, SenderInboxes};
 use nalgebra::{DMatrix, DVector};
@@ -139,6 +140,8 @@ pub struct LoopRow {
     /// False when some agent reported no loop CPU time (it never got a tick): the CPU figures
     /// then include start-up.
     pub cpu_excludes_startup: bool,
+    /// Mean over agents of what their waits did per tick, if every agent reported it.
+    pub waits_per_agent_tick: Option<WaitsPerTick>,
     pub deadline_misses: u64,
     /// Realtime: ticks that ended before every command of the tick had arrived.
     pub late_ticks: u64,
@@ -147,6 +150,31 @@ pub struct LoopRow {
     pub ceiling_ticks_per_s: Option<f64>,
     /// Peak memory (not sampled across hosts: their shared memory is in their namespaces).
     pub memory: Memory,
+}
+
+/// What an agent's waits did per tick, from its first tick on: the messaging cost that the
+/// CPU per tick beyond `finish_tick` is made of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WaitsPerTick {
+    /// Voluntary context switches: the agent fell asleep (a lockstep tick needs at least one).
+    pub sleeps: f64,
+    /// `sched_yield`s while spinning or while other processes ran.
+    pub yields: f64,
+    /// Looks at the inputs (each drains the wait's inboxes).
+    pub looks: f64,
+}
+
+impl WaitsPerTick {
+    /// The mean over `agents` per tick; `None` if one of them did not report its loop.
+    fn of(agents: &[ProcessStats], ticks: u64) -> Option<Self> {
+        let per = |total: u64| total as f64 / agents.len().max(1) as f64 / ticks.max(1) as f64;
+        let (mut sleeps, mut waits) = (0, WaitCounts::default());
+        for a in agents {
+            sleeps += a.loop_sleeps?;
+            waits = waits.plus(a.loop_waits?);
+        }
+        Some(Self { sleeps: per(sleeps), yields: per(waits.yields), looks: per(waits.looks) })
+    }
 }
 
 /// One timed piece of a tick.
@@ -477,6 +505,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         cpu_us_per_agent_tick: loop_cpu_ns / 1e3 / n as f64 / ticks as f64,
         agent_cpu_share: loop_cpu_ns / 1e9 / n as f64 / loop_s,
         cpu_excludes_startup,
+        waits_per_agent_tick: WaitsPerTick::of(&agents, ticks),
         deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
         late_ticks: world.late_ticks,
         ceiling_ticks_per_s: None,
@@ -643,9 +672,13 @@ fn time_fanouts(s: &Scenario, tick: &mut WorldTick, iterations: usize) -> Result
             // An agent wakes the neighbours it expects (robot_agent: send_to).
             out.send_to(m, mask)?;
         }
+        // Each agent takes one measurement per neighbour, as robot_agent does.
         for inbox in &shares_in {
-            received += inbox.drain(&ctx, |m| {
+            let mut heard = 0u128;
+            received += inbox.drain_wanted(&ctx, u128::MAX, |m| {
                 std::hint::black_box(m.values().len());
+                heard |= 1u128 << m.robot;
+                !heard
             });
         }
         if it >= warmup {
@@ -664,12 +697,14 @@ fn time_fanouts(s: &Scenario, tick: &mut WorldTick, iterations: usize) -> Result
 // ---------------------------------------------------------------------------------------------
 // Output.
 
-/// `ceiling_ticks_per_s` is empty where there is none (realtime rows, untimed pieces).
+/// `ceiling_ticks_per_s` is empty where there is none (realtime rows, untimed pieces), and the
+/// wait counts where some agent did not report them.
 pub fn loop_csv(rows: &[LoopRow]) -> String {
-    let mut s = String::from("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s\n");
+    let mut s = String::from("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s,sleeps_per_agent_tick,yields_per_agent_tick,looks_per_agent_tick\n");
     for r in rows {
         let ceiling = r.ceiling_ticks_per_s.map(|c| format!("{c:.1}")).unwrap_or_default();
-        s.push_str(&format!("{},{},{:.1},{:.1},{:.1},{:.1},{ceiling}\n", r.robots, r.mode, r.ticks_per_s, r.p50_us, r.p99_us, r.cpu_us_per_agent_tick));
+        let waits = r.waits_per_agent_tick.map(|w| format!("{:.2},{:.2},{:.2}", w.sleeps, w.yields, w.looks)).unwrap_or_else(|| ",,".into());
+        s.push_str(&format!("{},{},{:.1},{:.1},{:.1},{:.1},{ceiling},{waits}\n", r.robots, r.mode, r.ticks_per_s, r.p50_us, r.p99_us, r.cpu_us_per_agent_tick));
     }
     s
 }
@@ -739,13 +774,14 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
                 format!("{:.0}", r.max_us),
                 format!("{:.1}{}", r.cpu_us_per_agent_tick, if r.cpu_excludes_startup { "" } else { " (incl. start-up)" }),
                 format!("{:.2} %", 100.0 * r.agent_cpu_share),
+                r.waits_per_agent_tick.map(|w| format!("{:.1} / {:.1} / {:.1}", w.sleeps, w.yields, w.looks)).unwrap_or_else(|| "-".into()),
                 r.deadline_misses.to_string(),
                 if r.mode.starts_with("realtime") { r.late_ticks.to_string() } else { "-".into() },
                 target(r),
             ]
         })
         .collect();
-    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "ceiling", "of ceiling", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "deadline misses", "late ticks", "target"], &body));
+    out.push_str(&text_table(&["N", "mode", "ticks", "ticks/s", "ceiling", "of ceiling", "p50 µs", "p90 µs", "p99 µs", "max µs", "CPU µs/agent/tick", "agent CPU share", "sleeps / yields / looks per agent tick", "deadline misses", "late ticks", "target"], &body));
 
     out.push_str("\nPeak memory (resident: getrusage max RSS; shared: the run's /dev/shm files, sampled every 50 ms):\n");
     let kib = |k: u64| human_bytes(k as f64 * 1024.0);
@@ -964,6 +1000,7 @@ mod tests {
             cpu_us_per_agent_tick: 5.0,
             agent_cpu_share: 0.1,
             cpu_excludes_startup: true,
+            waits_per_agent_tick: Some(WaitsPerTick { sleeps: 1.25, yields: 20.0, looks: 31.5 }),
             deadline_misses: 0,
             late_ticks: 0,
             ceiling_ticks_per_s: Some(400.0),
@@ -971,10 +1008,20 @@ mod tests {
         };
         let across = LoopRow { mode: "lockstep-hosts", ticks_per_s: 20.0, ..row.clone() };
         assert_eq!(memory_csv(&[row.clone(), across]).lines().count(), 2, "rows across hosts have no memory figures");
-        let realtime = LoopRow { mode: "realtime", ceiling_ticks_per_s: None, ..row.clone() };
+        let realtime = LoopRow { mode: "realtime", ceiling_ticks_per_s: None, waits_per_agent_tick: None, ..row.clone() };
         assert_eq!(
             loop_csv(&[row, realtime]),
-            "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s\n9,lockstep,123.5,1.0,3.0,5.0,400.0\n9,realtime,123.5,1.0,3.0,5.0,\n"
+            "robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s,sleeps_per_agent_tick,yields_per_agent_tick,looks_per_agent_tick\n\
+             9,lockstep,123.5,1.0,3.0,5.0,400.0,1.25,20.00,31.50\n9,realtime,123.5,1.0,3.0,5.0,,,,\n"
         );
+    }
+
+    #[test]
+    fn waits_per_tick_are_the_mean_over_agents_and_need_every_agent() {
+        let agent = |sleeps, looks| ProcessStats { loop_sleeps: Some(sleeps), loop_waits: Some(WaitCounts { looks, yields: 2 * looks, blocks: sleeps }), ..Default::default() };
+        let w = WaitsPerTick::of(&[agent(10, 40), agent(30, 60)], 10).unwrap();
+        assert_eq!((w.sleeps, w.yields, w.looks), (2.0, 10.0, 5.0));
+        let silent = ProcessStats::default();
+        assert_eq!(WaitsPerTick::of(&[agent(10, 40), silent], 10), None, "an agent without a loop leaves the mean undefined");
     }
 }

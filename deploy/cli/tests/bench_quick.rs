@@ -146,10 +146,13 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(report.pieces.iter().all(|p| p.robots == 9 && p.p50_us.is_finite() && p.p90_us.is_finite() && p.mean_us.is_finite()));
     let csv = std::fs::read_to_string(out.path().join("loop.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s"));
+    assert_eq!(lines.next(), Some("robots,mode,ticks_per_s,p50_us,p99_us,cpu_us_per_agent_tick,ceiling_ticks_per_s,sleeps_per_agent_tick,yields_per_agent_tick,looks_per_agent_tick"));
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 7, "{line}");
+        assert_eq!(cells.len(), 10, "{line}");
+        // Every agent looks at its inputs at least once a tick; sleeps and yields are counts.
+        let waits: Vec<f64> = cells[7..].iter().map(|c| c.parse::<f64>().unwrap_or(f64::NAN)).collect();
+        assert!(waits.iter().all(|w| w.is_finite() && *w >= 0.0) && waits[2] >= 1.0, "{line}");
         assert!(cells[2..6].iter().all(|c| c.parse::<f64>().is_ok_and(f64::is_finite)), "{line}");
         // Lockstep rows have the computation-bound ceiling of the same run; realtime rows none.
         if cells[1].starts_with("lockstep") {

@@ -171,7 +171,7 @@ fn measurements_that_come_before_their_tick_are_kept_and_fused_when_it_begins() 
     a.handle_share(&share_of(&s, 6, 2)); // one tick further ahead
     let _ = tick_alone(&s, &mut a, 0, s.initial_resources[7], t0);
     a.handle_world_tick(&world_tick(&s, 1, 0, 7, s.initial_resources[7]));
-    assert_eq!(a.shares_wanted(), u128::MAX, "a tick is here: all followed robots");
+    assert_eq!(a.shares_wanted(), !mask(&[0, 1, 6]), "a tick is here: every robot not yet heard at it");
     a.advance(t0).unwrap();
     assert_eq!(drain(&mut a), vec![Output::Share { to: mask(&[0, 1, 6]) }]);
     assert_eq!(a.shares_wanted(), 0);
