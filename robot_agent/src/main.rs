@@ -102,15 +102,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     while let Some(deadline) = agent.poll_timeout() {
         let end = if agent.waiting_for() == Waiting::Tick {
             let end = tick_waiter.wait_until_paced(deadline, &mut tick_pace, || {
-                // A quick look again between yields looks for the tick alone: the rest is done
-                // at the wait's first look, after each wake-up or timeout, and once the tick is
-                // here (graphs and acks matter only then).
-                if tick_waiter.look_after_yield() {
-                    ticks_in.drain(&ctx, |t| agent.handle_world_tick(t));
-                    if !agent.tick_pending() {
-                        return false;
-                    }
-                }
                 // A restarted neighbour gets our last measurement, and a restarted base station
                 // our last status and reports, from the history.
                 let _ = (out.share.update_connections(), out.status.update_connections(), out.report.update_connections());

@@ -52,8 +52,6 @@ pub struct Waiter<'a> {
     /// See [`Self::yielding_while_others_run`].
     yield_while_busy: bool,
     counts: Cell<WaitCounts>,
-    /// See [`Self::look_after_yield`].
-    after_yield: Cell<bool>,
 }
 
 /// What a [`Waiter`]'s waits did, summed over its life: the figures behind a process's CPU per
@@ -136,7 +134,7 @@ impl<'a> Waiter<'a> {
                 Ok((guard, source))
             })
             .collect::<Result<_, IpcError>>()?;
-        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO, yield_while_busy: false, counts: Cell::default(), after_yield: Cell::new(false) })
+        Ok(Self { waitset, attached, recheck: None, spin: Duration::ZERO, yield_while_busy: false, counts: Cell::default() })
     }
 
     /// After a wake-up that left `ready()` false, look again within `recheck` (then at doubling
@@ -173,13 +171,6 @@ impl<'a> Waiter<'a> {
         self
     }
 
-    /// Whether the look `ready()` is making follows a `sched_yield` of this wait: a quick look
-    /// again while spinning or while others run, rather than the wait's first look or one after
-    /// a wake-up or timeout. Such a look may skip what only needs doing now and then.
-    pub fn look_after_yield(&self) -> bool {
-        self.after_yield.get()
-    }
-
     /// What this waiter's waits did so far.
     pub fn counts(&self) -> WaitCounts {
         self.counts.get()
@@ -214,13 +205,9 @@ impl<'a> Waiter<'a> {
         let mut last_sweep = started;
         let spin_until = spins(self.spin, pace).then(|| started + self.spin);
         let mut yield_until = self.yield_while_busy.then(|| started + WAIT_SLICE);
-        let mut after_yield = false;
         loop {
             self.count(|c| c.looks += 1);
-            self.after_yield.set(after_yield);
-            let is_ready = ready();
-            self.after_yield.set(false);
-            if is_ready {
+            if ready() {
                 pace.record(started.elapsed());
                 return Ok(WaitEnd::Ready);
             }
@@ -228,7 +215,6 @@ impl<'a> Waiter<'a> {
             if now >= deadline {
                 return Ok(WaitEnd::Deadline);
             }
-            after_yield = true;
             if spin_until.is_some_and(|until| now < until) {
                 self.count(|c| c.yields += 1);
                 std::thread::yield_now();
@@ -242,7 +228,6 @@ impl<'a> Waiter<'a> {
                 }
                 continue;
             }
-            after_yield = false;
             let mut fired = false;
             let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
                 if let Some((_, source)) = self.attached.iter().find(|(guard, _)| id.has_event_from(guard)) {

@@ -456,7 +456,7 @@ fn waiter_wakes_on_a_message_from_another_thread_then_sleeps() {
 }
 
 #[test]
-fn a_spinning_wait_tells_its_looks_after_a_yield_and_counts_what_it_did() {
+fn a_spinning_wait_counts_its_looks_yields_and_waits() {
     let run = new_run();
     let node = create_node(&run.config, "spinner").expect("node");
     let inbox = Inbox::<FaultReport>::create(&node, &run.names, &ctx()).expect("inbox");
@@ -464,22 +464,18 @@ fn a_spinning_wait_tells_its_looks_after_a_yield_and_counts_what_it_did() {
     let waiter = runtime::wait::Waiter::new(&waitset, &[&inbox]).expect("attach").spinning_for(Duration::from_millis(20));
     // Nothing arrives: the wait spins for 20 ms (yielding between looks), then sleeps until its
     // sweep timeouts and the deadline.
-    let mut after_yield = Vec::new();
+    let mut looks = 0u64;
     let end = waiter
         .wait_until(Instant::now() + Duration::from_millis(80), || {
-            after_yield.push(waiter.look_after_yield());
+            looks += 1;
             false
         })
         .expect("wait");
     assert_eq!(end, runtime::wait::WaitEnd::Deadline);
-    assert!(!after_yield[0], "the first look follows no yield");
-    let quick = after_yield.iter().filter(|&&y| y).count();
-    assert!(quick > 0 && after_yield[1..=quick].iter().all(|&y| y), "the spin's looks come first: {after_yield:?}");
-    assert!(after_yield[quick + 1..].iter().all(|&y| !y) && after_yield.len() > quick + 1, "then looks after timeouts: {after_yield:?}");
-    assert!(!waiter.look_after_yield(), "outside a look");
-    // Each look but the first followed a yield or a wait on the WaitSet.
     let c = waiter.counts();
-    assert_eq!((c.looks, c.yields, c.blocks), (after_yield.len() as u64, quick as u64, (after_yield.len() - quick - 1) as u64));
+    assert!(c.yields > 0 && c.blocks > 0, "{c:?}");
+    // Each look but the first followed a yield or a wait on the WaitSet.
+    assert_eq!((c.looks, c.yields + c.blocks + 1), (looks, looks), "{c:?}");
 }
 
 #[test]
