@@ -19,7 +19,7 @@
 use super::stats::{human_bytes, text_table, Percentiles};
 use super::{sys, BenchError, PrefixGuard};
 use runner::RunArgs;
-use runtime::records::{agent_process, data_path, ProcessStats, BASE_STATION_PROCESS, WORLD_PROCESS};
+use runtime::records::{agent_process, data_path, ProcessStats, BASE_STATION_PROCESS, RECORDER_PROCESS, WORLD_PROCESS};
 use runtime::shell::{validation_context, Mode};
 use runtime::wait::WaitCounts;
 use ipc_types::{iceoryx2_file_prefix, SharedMeasurement, WorldTick};
@@ -142,6 +142,9 @@ pub struct LoopRow {
     pub cpu_excludes_startup: bool,
     /// Mean over agents of what their waits did per tick, if every agent reported it.
     pub waits_per_agent_tick: Option<WaitsPerTick>,
+    /// CPU time per tick of the other processes (whole processes, start-up included), if the
+    /// recorder reported it.
+    pub others_cpu_us_per_tick: Option<OthersCpu>,
     pub deadline_misses: u64,
     /// Realtime: ticks that ended before every command of the tick had arrived.
     pub late_ticks: u64,
@@ -150,6 +153,14 @@ pub struct LoopRow {
     pub ceiling_ticks_per_s: Option<f64>,
     /// Peak memory (not sampled across hosts: their shared memory is in their namespaces).
     pub memory: Memory,
+}
+
+/// CPU time per tick of the processes beside the agents, µs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OthersCpu {
+    pub world: f64,
+    pub base: f64,
+    pub recorder: f64,
 }
 
 /// What an agent's waits did per tick, from its first tick on: the messaging cost that the
@@ -486,6 +497,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
     let world = read_stats(&run_dir, WORLD_PROCESS)?;
     let base = read_stats(&run_dir, BASE_STATION_PROCESS)?;
     let agents: Vec<ProcessStats> = (1..=n).map(|i| read_stats(&run_dir, &agent_process(i))).collect::<Result<_, _>>()?;
+    let recorder = read_stats(&run_dir, RECORDER_PROCESS).ok();
     let latency = world.tick_latency_us.clone().ok_or_else(|| BenchError::Missing("the world's stats have no tick latency".into()))?;
     // Each agent reports the CPU time of its loop (from its first tick); an agent that never
     // got a tick has none, and then the whole process's time stands in.
@@ -506,6 +518,10 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
         agent_cpu_share: loop_cpu_ns / 1e9 / n as f64 / loop_s,
         cpu_excludes_startup,
         waits_per_agent_tick: WaitsPerTick::of(&agents, ticks),
+        others_cpu_us_per_tick: recorder.map(|rec| {
+            let per_tick = |p: &ProcessStats| p.cpu_ms * 1e3 / ticks as f64;
+            OthersCpu { world: per_tick(&world), base: per_tick(&base), recorder: per_tick(&rec) }
+        }),
         deadline_misses: world.deadline_misses + base.deadline_misses + agents.iter().map(|a| a.deadline_misses).sum::<u64>(),
         late_ticks: world.late_ticks,
         ceiling_ticks_per_s: None,
@@ -850,12 +866,25 @@ fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize)
     if let Some(r) = rows.iter().find(|r| r.robots == n && r.mode == "lockstep") {
         let agents_cpu = r.cpu_us_per_agent_tick * nf;
         line.push_str(&format!(
-            "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU goes beyond finish_tick as timed alone (messaging: publish, notify, wake-ups, receive, validation; and computing on caches the other processes evicted), and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)",
+            "; measured {:.0} ticks/s, with the agents using {agents_cpu:.0} µs CPU per tick: {:.0}% of their CPU goes beyond finish_tick as timed alone (messaging: publish, notify, wake-ups, receive, validation; and computing on caches the other processes evicted)",
             r.ticks_per_s,
             100.0 * (1.0 - whole / r.cpu_us_per_agent_tick).max(0.0),
-            // world, agents, base station and recorder (the paper launch file's set)
-            n + 3
         ));
+        match r.others_cpu_us_per_tick {
+            Some(o) => {
+                let all = agents_cpu + o.world + o.base + o.recorder;
+                let cpu_bound = 1e6 * cores as f64 / all;
+                line.push_str(&format!(
+                    "; all processes used {all:.0} µs CPU per tick (agents {agents_cpu:.0}, recorder {:.0}, world {:.0}, base station {:.0}; the last three whole processes), which on {cores} cores allows at most {cpu_bound:.0} ticks/s: the loop ran at {:.0}% of what its own CPU allows",
+                    o.recorder,
+                    o.world,
+                    o.base,
+                    100.0 * r.ticks_per_s / cpu_bound
+                ));
+            }
+            // world, agents, base station and recorder (the paper launch file's set)
+            None => line.push_str(&format!(", and the rest of a tick is {} processes taking turns on {cores} cores across 4 wake-up hops (tick → agents → neighbours → world/base → world)", n + 3)),
+        }
     }
     line
 }
@@ -987,6 +1016,37 @@ mod tests {
     }
 
     #[test]
+    fn tick_breakdown_says_what_the_processes_own_cpu_allows() {
+        let row = |others| LoopRow {
+            robots: 2,
+            mode: "lockstep",
+            ticks: 10,
+            ticks_per_s: 2500.0,
+            p50_us: 1.0,
+            p90_us: 2.0,
+            p99_us: 3.0,
+            max_us: 4.0,
+            cpu_us_per_agent_tick: 100.0,
+            agent_cpu_share: 0.1,
+            cpu_excludes_startup: true,
+            waits_per_agent_tick: None,
+            others_cpu_us_per_tick: others,
+            deadline_misses: 0,
+            late_ticks: 0,
+            ceiling_ticks_per_s: None,
+            memory: Memory::default(),
+        };
+        let piece = PieceRow { robots: 2, piece: "agent finish_tick (KF + QP + Gramians/OHO)", scope: "per agent", p50_us: 20.0, p90_us: 20.0, mean_us: 20.0 };
+        let line = tick_breakdown(&[row(Some(OthersCpu { world: 50.0, base: 25.0, recorder: 125.0 }))], std::slice::from_ref(&piece), 2, 2);
+        // 2 agents × 100 µs + 200 µs of the others = 400 µs per tick: 5,000 ticks/s on 2 cores.
+        assert!(line.contains("all processes used 400 µs CPU per tick (agents 200, recorder 125, world 50, base station 25;"), "{line}");
+        assert!(line.contains("at most 5000 ticks/s: the loop ran at 50% of what its own CPU allows"), "{line}");
+        assert!(line.contains("80% of their CPU goes beyond finish_tick"), "{line}");
+        let without = tick_breakdown(&[row(None)], &[piece], 2, 2);
+        assert!(!without.contains("all processes") && without.contains("5 processes taking turns"), "{without}");
+    }
+
+    #[test]
     fn loop_csv_has_the_documented_header() {
         let row = LoopRow {
             robots: 9,
@@ -1001,6 +1061,7 @@ mod tests {
             agent_cpu_share: 0.1,
             cpu_excludes_startup: true,
             waits_per_agent_tick: Some(WaitsPerTick { sleeps: 1.25, yields: 20.0, looks: 31.5 }),
+            others_cpu_us_per_tick: None,
             deadline_misses: 0,
             late_ticks: 0,
             ceiling_ticks_per_s: Some(400.0),

@@ -168,6 +168,7 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(out.path().join("loop_pieces.csv").exists() && out.path().join("loop_memory.csv").exists());
     assert!(png_ok(&out.path().join("loop.png")));
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
+    assert!(report.table.contains("of what its own CPU allows"), "the recorder's stats were read: {}", report.table);
     assert!(report.table.contains("late ticks") && report.table.contains("realtime-hosts"), "{}", report.table);
     assert_eq!(csv.lines().count(), 5, "header and four runs: {csv}");
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
