@@ -40,7 +40,7 @@ use reports::plotting::{register_fonts, FONT};
 /// Round trips measured per case unless `--iterations` says otherwise.
 pub const DEFAULT_ITERATIONS: usize = 100_000;
 /// Round trips per case with `--quick`.
-pub const QUICK_ITERATIONS: usize = 3_000;
+pub const QUICK_ITERATIONS: usize = 1_000;
 /// The peer's executable (a `[[bin]]` of this package).
 pub const PEER_BINARY: &str = "resmon_bench_peer";
 /// The stamp that tells the peer to exit.
@@ -61,7 +61,7 @@ pub struct IpcBenchArgs {
     /// Output directory for ipc.csv, ipc_one_way.csv and ipc.png.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Round trips measured per case, after a warm-up of a tenth as many (default 100000, quick 3000).
+    /// Round trips measured per case, after a warm-up of a tenth as many (default 100000, quick 1000).
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Do not pin this process and the peer to two different CPUs.
