@@ -163,12 +163,14 @@ mod tests {
     fn core_with_ticks(ticks: u64) -> RecorderCore {
         let ctx = ValidationContext::new(2, 3, 6, 8).expect("valid context");
         let mut core = RecorderCore::new(RecorderConfig { robots: 2, ctx, stats_wait: Duration::from_secs(1) }, Instant::now());
-        for tick in 0..ticks {
-            let mut t = Box::new(WorldTick::zeroed());
-            t.tick = tick;
-            core.handle_world_tick(&t);
-        }
+        (0..ticks).for_each(|tick| take_tick(&mut core, tick));
         core
+    }
+
+    fn take_tick(core: &mut RecorderCore, tick: u64) {
+        let mut t = Box::new(WorldTick::zeroed());
+        t.tick = tick;
+        core.handle_world_tick(&t);
     }
 
     #[test]
@@ -189,9 +191,7 @@ mod tests {
         let thread = WriterThread::spawn(writer, None, 1000).unwrap();
         let mut core = core_with_ticks(0);
         for tick in 0..50 {
-            let mut t = Box::new(WorldTick::zeroed());
-            t.tick = tick;
-            core.handle_world_tick(&t);
+            take_tick(&mut core, tick);
             thread.queue(&mut core);
         }
         let (writer, _) = thread.finish(|| {}).unwrap();

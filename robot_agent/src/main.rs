@@ -90,7 +90,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let config = AgentConfig { mode: shell.args.mode, deadline: shell.deadline(), bridged: shell.bridged() };
     let mut agent = AgentProtocol::new(core, s.robot_count(), config, Instant::now());
     let share_waiter = if agent.share_wait_yields() { share_waiter.yielding_while_others_run() } else { share_waiter };
-    carry_out(&mut agent, &mut out, || tick_waiter.counts().plus(share_waiter.counts()))?;
+    let waits = || tick_waiter.counts().plus(share_waiter.counts());
+    carry_out(&mut agent, &mut out, waits)?;
     shell.signal_ready()?;
     // Where a (re)start's time goes: the scenario, node and config; the predecessor's files; the
     // iceoryx2 ports (a service each, one per graph neighbour among them).
@@ -144,17 +145,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             WaitEnd::Deadline => agent.handle_timeout(Instant::now())?,
             WaitEnd::Ready => agent.advance(Instant::now())?,
         }
-        carry_out(&mut agent, &mut out, || tick_waiter.counts().plus(share_waiter.counts()))?;
+        carry_out(&mut agent, &mut out, waits)?;
     }
     out.records.flush()?;
     let (cpu_ms, sleeps) = own_cpu_and_sleeps();
-    let waits = tick_waiter.counts().plus(share_waiter.counts());
     let (deadline_misses, qp_fallbacks) = (agent.deadline_misses(), agent.core().qp_fallbacks());
     let mut stats = ProcessStats { process: agent_process(robot), deadline_misses, qp_fallbacks, ..Default::default() };
     if let Some((cpu_at, sleeps_at, waits_at)) = out.at_first_tick {
         stats.loop_cpu_ms = Some(cpu_ms - cpu_at);
         stats.loop_sleeps = Some(sleeps - sleeps_at);
-        stats.loop_waits = Some(waits.since(waits_at));
+        stats.loop_waits = Some(waits().since(waits_at));
     }
     for st in [ticks_in.stats(), shares_in.stats(), doorbell.stats(), graphs_in.stats(), acks_in.stats()] {
         stats.absorb(&st);
