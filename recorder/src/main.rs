@@ -127,8 +127,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
     // Woken once a tick, by the world, it drains every channel then: each connection queues at
     // most a tick or two of samples, well within its depth, and the processes of the loop do
-    // not pay a wake-up syscall for the recorder on every message.
-    let waiter = shell.waiter(&waitset, &[&inboxes.ticks])?;
+    // not pay a wake-up syscall for the recorder on every message. It blocks at once: it is off
+    // the loop's critical path (the world may run RECORDER_LAG_TICKS ahead of it), so a spin
+    // would only take CPU from the processes on it.
+    let waiter = shell.waiter(&waitset, &[&inboxes.ticks])?.spinning_for(std::time::Duration::ZERO);
     shell.signal_ready()?;
     info!("recording to {}", path.display());
 
