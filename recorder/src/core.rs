@@ -11,7 +11,7 @@ use crate::schema::topic;
 use crate::{Captured, Payload};
 use runtime::records::{BASE_STATION_PROCESS, ProcessStats, RECORDER_PROCESS, WORLD_PROCESS, agent_process};
 use runtime::shell::Mode;
-use runtime::wait::STARTUP_REPEAT;
+use runtime::wait::{STARTUP_REPEAT, WaitCounts};
 use ipc_types::{AgentStatus, BaseDecision, Channel, DesiredGraph, FaultAck, FaultReport, RecorderProgress, SharedMeasurement, ValidationContext, VelocityCommand, WORLD_TICK_FINAL, WorldTick, WorldTruth};
 use runtime::InboxStats;
 use std::collections::{BTreeMap, VecDeque};
@@ -296,8 +296,9 @@ impl RecorderCore {
     }
 
     /// The closing records, from each channel's receive counts and `written` messages, the
-    /// writer's failures and the recorder's CPU time (ms) and peak memory (KiB).
-    pub fn ending(&self, channels: &[(Channel, InboxStats)], written: impl Fn(Channel) -> u64, write_failures: u64, usage: (f64, u64)) -> Result<Ending, serde_json::Error> {
+    /// writer's failures, the recorder's CPU time (ms) and peak memory (KiB), and what its waits
+    /// did.
+    pub fn ending(&self, channels: &[(Channel, InboxStats)], written: impl Fn(Channel) -> u64, write_failures: u64, usage: (f64, u64), waits: Option<WaitCounts>) -> Result<Ending, serde_json::Error> {
         let mut stats = ProcessStats { process: RECORDER_PROCESS.into(), ..Default::default() };
         let mut topics = BTreeMap::new();
         for (channel, st) in channels {
@@ -306,6 +307,7 @@ impl RecorderCore {
         }
         stats.dropped += self.queue_full + self.writer_gone + self.world_gaps.total() + write_failures;
         (stats.cpu_ms, stats.max_rss_kib) = usage;
+        stats.loop_waits = waits;
         let mut process_stats = self.others.clone();
         process_stats.insert(RECORDER_PROCESS.into(), serde_json::to_string(&stats)?);
         let agent_gaps: BTreeMap<String, u64> = self.agent_gaps.skipped().iter().map(|((t, robot), n)| (format!("{t}/{robot}"), *n)).collect();

@@ -155,7 +155,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     inboxes.drain(&ctx, &mut core, &writer_thread);
 
     let (mut writer, write_failures) = writer_thread.finish(|| shell.heartbeat())?;
-    let ending = core.ending(&inboxes.stats(), |c| writer.written(c), write_failures, own_resource_usage())?;
+    let ending = core.ending(&inboxes.stats(), |c| writer.written(c), write_failures, own_resource_usage(), Some(waiter.counts()))?;
     let gaps = ending.recorder.get("agent_stream_gaps").cloned().unwrap_or_default();
     writer.write_metadata(STATS_METADATA, ending.process_stats)?;
     writer.write_metadata(RECORDER_METADATA, ending.recorder)?;

@@ -181,7 +181,7 @@ mod tests {
         thread.queue(&mut core);
         let (writer, failures) = thread.finish(|| {}).unwrap();
         assert_eq!((writer.written(Channel::WorldTick), failures), (3, 0));
-        let ending = core.ending(&[], |_| 0, 0, (0.0, 0)).unwrap();
+        let ending = core.ending(&[], |_| 0, 0, (0.0, 0), None).unwrap();
         assert_eq!(ending.recorder["queue_full"].as_str(), "2");
     }
 
@@ -196,7 +196,7 @@ mod tests {
         }
         let (writer, _) = thread.finish(|| {}).unwrap();
         assert_eq!(writer.written(Channel::WorldTick), 50);
-        let ending = core.ending(&[], |_| 0, 0, (0.0, 0)).unwrap();
+        let ending = core.ending(&[], |_| 0, 0, (0.0, 0), None).unwrap();
         assert_eq!(ending.recorder["queue_full"].as_str(), "0");
     }
 }

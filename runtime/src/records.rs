@@ -92,7 +92,7 @@ pub struct ProcessStats {
     /// Agents: voluntary context switches from the first tick on: how often the process slept.
     #[serde(default)]
     pub loop_sleeps: Option<u64>,
-    /// Agents: what their waits did from the first tick on.
+    /// What the process's waits did: agents from their first tick on, the recorder over its run.
     #[serde(default)]
     pub loop_waits: Option<crate::wait::WaitCounts>,
     /// The world only: wall time of each lockstep tick, from publishing it to every answer.

@@ -72,6 +72,9 @@ fn the_paper_run_is_recorded_and_its_recording_replays_to_the_same_outputs() {
     assert_eq!(recorder_stats["process"], "recorder");
     assert_eq!(recorder_stats["invalid"], 0);
     assert_eq!(recorder_stats["dropped"], 0, "the recorder fell behind: {recorder_stats}");
+    // Off the loop's critical path, it blocks at once: it never spins or yields.
+    let waits = &recorder_stats["loop_waits"];
+    assert!(waits["blocks"].as_u64().is_some_and(|b| b > 0) && waits["yields"] == 0, "{recorder_stats}");
     assert_eq!(world_records.len() as u64, ticks);
 
     let all = messages(&bytes);

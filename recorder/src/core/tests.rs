@@ -24,7 +24,7 @@ fn captures(c: &mut RecorderCore) -> Vec<Captured> {
 }
 
 fn ending(c: &RecorderCore) -> Ending {
-    c.ending(&[], |_| 0, 0, (0.0, 0)).expect("serialisable")
+    c.ending(&[], |_| 0, 0, (0.0, 0), None).expect("serialisable")
 }
 
 const MS: Duration = Duration::from_millis(1);
@@ -103,7 +103,7 @@ fn refused_captures_are_counted_as_dropped() {
     c.handle_refused(Refused::QueueFull);
     c.handle_refused(Refused::QueueFull);
     c.handle_refused(Refused::WriterGone);
-    let e = c.ending(&[], |_| 0, 4, (0.0, 0)).unwrap();
+    let e = c.ending(&[], |_| 0, 4, (0.0, 0), None).unwrap();
     assert_eq!((e.recorder["queue_full"].as_str(), e.recorder["write_failures"].as_str()), ("2", "4"));
     assert_eq!(e.stats.dropped, 2 + 1 + 4);
 }
@@ -170,7 +170,7 @@ fn the_closing_metadata_counts_every_topic_and_the_recorders_stats() {
     let ticks = InboxStats { received: 5, delivered: 4, invalid: 1, receive_errors: 2, ..Default::default() };
     let acks = InboxStats { received: 1, delivered: 1, ..Default::default() };
     let written = |ch: Channel| if ch == Channel::WorldTick { 4 } else { 1 };
-    let e = c.ending(&[(Channel::WorldTick, ticks), (Channel::FaultAck, acks)], written, 0, (12.5, 2048)).unwrap();
+    let e = c.ending(&[(Channel::WorldTick, ticks), (Channel::FaultAck, acks)], written, 0, (12.5, 2048), None).unwrap();
     let topics: serde_json::Value = serde_json::from_str(&e.recorder["topics"]).unwrap();
     assert_eq!(topics, serde_json::json!({
         topic(Channel::WorldTick): { "received": 5, "invalid": 1, "written": 4 },
