@@ -123,10 +123,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 }
                 // Each look at the followed robots walks their connections (a quarter of an
                 // agent's CPU at N = 64 when it ran on every wake-up of this wait): only once
-                // a tick is here.
-                if agent.shares_wanted() != 0 {
-                    shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| take_share(&mut agent, m));
-                }
+                // a tick is here (before it, none is wanted).
+                shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| agent.take_share(m));
                 agent.ready()
             })?;
             shell.heartbeat();
@@ -136,7 +134,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 // A restarted neighbour gets our measurement of this tick from the history.
                 let _ = out.share.update_connections();
                 // Only the neighbours still missing: the others sent theirs of this tick.
-                shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| take_share(&mut agent, m));
+                shares_in.drain_wanted(&ctx, agent.shares_wanted(), |m| agent.take_share(m));
                 agent.ready()
             })?
         };
@@ -161,12 +159,6 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     stats.write(shell.run_dir())?;
     Ok(())
-}
-
-/// Hands a neighbour's measurement to the agent: the robots whose measurements it still wants.
-fn take_share(agent: &mut AgentProtocol, m: &SharedMeasurement) -> u128 {
-    agent.handle_share(m);
-    agent.shares_wanted()
 }
 
 /// Sends, records and saves what the agent asks for; `waits` are the counts so far of the

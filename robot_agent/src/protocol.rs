@@ -340,6 +340,13 @@ impl AgentProtocol {
         }
     }
 
+    /// [`Self::handle_share`], then the robots whose measurements it still wants
+    /// ([`Self::shares_wanted`]): what a drain of the followed robots' queues asks after each.
+    pub fn take_share(&mut self, m: &SharedMeasurement) -> u128 {
+        self.handle_share(m);
+        self.shares_wanted()
+    }
+
     /// The base station acknowledged a fault report (of ours, or another robot's).
     pub fn handle_fault_ack(&mut self, a: &FaultAck) {
         if a.robot as usize == self.core.robot() {

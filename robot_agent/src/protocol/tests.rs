@@ -416,3 +416,19 @@ fn across_hosts_an_answer_goes_out_again_while_no_next_tick_comes() {
         }
     }
 }
+
+#[test]
+fn taking_a_measurement_says_which_robots_are_still_wanted() {
+    let s = paper();
+    let t0 = Instant::now();
+    let mut a = agent(&s, 7, Mode::Lockstep, false, t0); // robot 8: neighbours 1, 2, 7
+    let _ = drain(&mut a);
+    let _ = tick_alone(&s, &mut a, 0, s.initial_resources[7], t0);
+    a.handle_world_tick(&world_tick(&s, 1, 0, 7, s.initial_resources[7]));
+    assert_eq!(a.take_share(&share_of(&s, 6, 1)), !mask(&[6]), "a tick is here: every robot not yet heard at it");
+    assert_eq!(a.take_share(&share_of(&s, 0, 2)), !mask(&[6]), "a later tick's measurement is kept, not counted for this one");
+    a.advance(t0).unwrap();
+    assert_eq!(a.waiting_for(), Waiting::Shares);
+    assert_eq!(a.take_share(&share_of(&s, 1, 1)), mask(&[0]), "then the fused neighbours still missing");
+    assert_eq!(a.take_share(&share_of(&s, 0, 1)), 0);
+}
