@@ -38,6 +38,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 /// Where iproute2 keeps named network namespaces.
 pub const NETNS_DIR: &str = "/run/netns";
@@ -60,6 +61,13 @@ pub const HOST_INTERFACE: &str = "eth0";
 const BRIDGE: &str = "br0";
 /// Prefix of every namespace and directory name this module makes (followed by the pid and `-`).
 const NAME_PREFIX: &str = "rsm";
+
+/// How long [`SimulatedHosts::create`] and [`SimulatedHosts::set_link`] wait for a link they
+/// brought up to carry traffic (the kernel does that asynchronously, later when its network
+/// lock is busy, e.g. while another run creates its hosts).
+pub const LINK_READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// Pause between two looks at a link that is not ready yet.
+const LINK_READY_POLL: Duration = Duration::from_millis(5);
 
 const CAP_NET_ADMIN: u32 = 12;
 const CAP_SYS_ADMIN: u32 = 21;
@@ -88,6 +96,12 @@ pub enum NetnsError {
     /// An `ip` command failed; `failed_lines` names the failing lines of its batch input.
     #[error("`{command}`{failed_lines} failed ({status}): {stderr}")]
     Command { command: String, failed_lines: String, status: String, stderr: String },
+    /// A link brought up did not become able to carry traffic in time.
+    #[error("{interface} in network namespace {namespace} still cannot carry traffic after {waited:?}: {state}")]
+    LinkNotReady { namespace: String, interface: String, state: String, waited: Duration },
+    /// `ip` printed link state that is not what iproute2 prints.
+    #[error("cannot read `{command}`'s output: {reason}")]
+    UnreadableLinkState { command: String, reason: String },
     /// A file or directory operation failed.
     #[error("cannot {action} {}: {source}", path.display())]
     Io { action: &'static str, path: PathBuf, source: io::Error },
@@ -135,8 +149,8 @@ impl SimulatedHosts {
     /// a switch namespace with a bridge, a veth pair per host (`eth0` in the host, its peer on the
     /// bridge), loopback up everywhere, host k at 169.254.1.(k+1)/24, and the hosts' shm and
     /// iceoryx2 directories. `run_tag`: 1..=32 characters of `[A-Za-z0-9_-]`; `hosts`: 1..=200
-    /// unique names of 1..=64 characters of `[A-Za-z0-9_-]`. On failure everything made so far
-    /// is removed again.
+    /// unique names of 1..=64 characters of `[A-Za-z0-9_-]`. Returns once every link carries
+    /// traffic. On failure everything made so far is removed again.
     pub fn create(run_tag: &str, hosts: &[String]) -> Result<SimulatedHosts, NetnsError> {
         validate_tag(run_tag)?;
         validate_hosts(hosts)?;
@@ -201,6 +215,7 @@ impl SimulatedHosts {
             let setup = ["link set lo up".to_string(), format!("addr add {}/24 dev {HOST_INTERFACE}", host.address), format!("link set {HOST_INTERFACE} up")];
             ip(&["-n", &host.namespace], &setup)?;
         }
+        self.wait_until_links_carry(0..self.hosts.len())?;
         // The directories last: a run directory that exists already fails here, after the
         // namespaces, and is not removed (it is not ours).
         std::fs::DirBuilder::new().mode(0o700).create(&self.run_directory).map_err(io_error("create", &self.run_directory))?;
@@ -264,9 +279,31 @@ impl SimulatedHosts {
 
     /// Takes `host`'s link down or up: its veth end on the bridge, so nothing reaches the host or
     /// leaves it while down (sockets stay open, as on a radio link that drops).
+    /// Returns once a link brought up carries traffic again (taking it down is immediate).
     pub fn set_link(&self, host: &str, up: bool) -> Result<(), NetnsError> {
         let (k, _) = self.find(host)?;
-        ip(&["-n", &self.switch_namespace], &[format!("link set {} {}", switch_port(k), if up { "up" } else { "down" })])
+        ip(&["-n", &self.switch_namespace], &[format!("link set {} {}", switch_port(k), if up { "up" } else { "down" })])?;
+        if up { self.wait_until_links_carry(k..k + 1) } else { Ok(()) }
+    }
+
+    /// Waits, up to [`LINK_READY_TIMEOUT`], until the veth pairs of hosts `ks` carry traffic at
+    /// both ends (see [`link_not_ready`]). Without this a packet sent early is dropped, and the
+    /// first connection waits for TCP's 1 s retransmission.
+    fn wait_until_links_carry(&self, ks: std::ops::Range<usize>) -> Result<(), NetnsError> {
+        let started = Instant::now();
+        for k in ks {
+            let host = &self.hosts[k];
+            for (namespace, interface) in [(self.switch_namespace.as_str(), switch_port(k)), (host.namespace.as_str(), HOST_INTERFACE.to_string())] {
+                loop {
+                    let Some(state) = link_not_ready(&link_state(namespace, &interface)?) else { break };
+                    if started.elapsed() >= LINK_READY_TIMEOUT {
+                        return Err(NetnsError::LinkNotReady { namespace: namespace.to_string(), interface, state, waited: started.elapsed() });
+                    }
+                    std::thread::sleep(LINK_READY_POLL);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Every process in `host`'s network namespace.
@@ -317,6 +354,59 @@ impl Drop for SimulatedHosts {
             tracing::warn!("removing simulated hosts {}: {e}", self.switch_namespace.trim_end_matches(".switch"));
         }
     }
+}
+
+/// One link as `ip -j -d link show` prints it (only the fields read here).
+#[derive(Debug, serde::Deserialize)]
+struct LinkState {
+    operstate: String,
+    qdisc: Option<String>,
+    linkinfo: Option<LinkInfo>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+struct LinkInfo {
+    info_slave_kind: Option<String>,
+    info_slave_data: Option<SlaveData>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+struct SlaveData {
+    state: Option<String>,
+}
+
+/// `interface` in `namespace`, from `ip -n NAMESPACE -j -d link show dev INTERFACE`.
+fn link_state(namespace: &str, interface: &str) -> Result<LinkState, NetnsError> {
+    let command = format!("ip -n {namespace} -j -d link show dev {interface}");
+    let stdout = ip_output(&["-n", namespace, "-j", "-d", "link", "show", "dev", interface], &command)?;
+    let unreadable = |reason: String| NetnsError::UnreadableLinkState { command: command.clone(), reason };
+    let mut links: Vec<LinkState> = serde_json::from_str(&stdout).map_err(|e| unreadable(e.to_string()))?;
+    if links.len() != 1 {
+        return Err(unreadable(format!("{} links listed, expected 1", links.len())));
+    }
+    Ok(links.remove(0))
+}
+
+/// Why a link cannot carry traffic yet; None when it can. The kernel brings a link whose
+/// carrier came up into service later (its link watch): until then its operstate is not UP and
+/// its qdisc is `noop`, which drops every packet sent. A bridge port also has to forward.
+fn link_not_ready(link: &LinkState) -> Option<String> {
+    let mut reasons = Vec::new();
+    if link.operstate != "UP" {
+        reasons.push(format!("operstate {}", link.operstate));
+    }
+    if link.qdisc.as_deref().is_none_or(|q| q == "noop") {
+        reasons.push(format!("qdisc {}", link.qdisc.as_deref().unwrap_or("none")));
+    }
+    if let Some(info) = &link.linkinfo
+        && info.info_slave_kind.as_deref() == Some("bridge")
+    {
+        let state = info.info_slave_data.as_ref().and_then(|d| d.state.as_deref()).unwrap_or("unknown");
+        if state != "forwarding" {
+            reasons.push(format!("bridge port {state}"));
+        }
+    }
+    if reasons.is_empty() { None } else { Some(reasons.join(", ")) }
 }
 
 /// Address of host k (0-based).
@@ -437,6 +527,24 @@ fn ip(args: &[&str], batch: &[String]) -> Result<(), NetnsError> {
     }
     let stderr = String::from_utf8_lossy(&output.stderr).trim().to_string();
     Err(NetnsError::Command { failed_lines: failing_batch_lines(batch, &stderr), command: command_line, status: output.status.to_string(), stderr })
+}
+
+/// Runs `ip ARGS` and returns what it printed; `command` names it in errors.
+fn ip_output(args: &[&str], command: &str) -> Result<String, NetnsError> {
+    let Some(binary) = ip_binary() else {
+        return Err(NetnsError::Unsupported { missing: IP_MISSING.to_string() });
+    };
+    let output = Command::new(binary)
+        .args(args)
+        .env("LC_ALL", "C")
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|source| NetnsError::Spawn { command: command.to_string(), source })?;
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr).trim().to_string();
+        return Err(NetnsError::Command { command: command.to_string(), failed_lines: String::new(), status: output.status.to_string(), stderr });
+    }
+    String::from_utf8(output.stdout).map_err(|e| NetnsError::UnreadableLinkState { command: command.to_string(), reason: e.to_string() })
 }
 
 /// `ip -batch` reports `Command failed -:N` for each failing line (1-based): " at line N: `CMD`"
@@ -670,7 +778,6 @@ mod tests {
     use std::os::unix::process::CommandExt;
     use std::process::Output;
     use std::sync::mpsc;
-    use std::time::{Duration, Instant};
 
     /// The tests need root; without it they fail with check_supported's message.
     fn require_support() {
@@ -796,15 +903,16 @@ mod tests {
             in_namespace(hosts.namespace("beta").expect("beta"), move || TcpStream::connect_timeout(&target, Duration::from_millis(500)).map(|_| ())).join().expect("beta thread")
         };
         let listener = in_namespace(hosts.namespace("alpha").expect("alpha"), move || TcpListener::bind((a, 7402)).expect("bind in alpha")).join().expect("alpha thread");
-        assert!(connect_from_beta(&hosts, 7402).is_ok(), "up: beta reaches alpha");
+        // At the first try, within 500 ms: a packet lost to a link not yet in service would be
+        // retransmitted only after 1 s.
+        let first = connect_from_beta(&hosts, 7402);
+        assert!(first.is_ok(), "up: beta reaches alpha at once: {first:?}");
         hosts.set_link("alpha", false).expect("down");
         let cut = connect_from_beta(&hosts, 7402).expect_err("down: beta must not reach alpha");
         assert!(matches!(cut.kind(), io::ErrorKind::TimedOut | io::ErrorKind::HostUnreachable), "{cut}");
         hosts.set_link("alpha", true).expect("up");
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while connect_from_beta(&hosts, 7402).is_err() {
-            assert!(Instant::now() < deadline, "the link came back up but beta still cannot reach alpha");
-        }
+        let again = connect_from_beta(&hosts, 7402);
+        assert!(again.is_ok(), "the link came back up, so beta reaches alpha at once: {again:?}");
         drop(listener);
         assert!(hosts.set_link("delta", false).unwrap_err().to_string().contains("\"delta\" is not one of the simulated hosts"));
 
@@ -823,6 +931,44 @@ mod tests {
         let _ = child.kill();
         let _ = child.wait();
         assert_eq!(hosts.pids("beta").expect("pids"), Vec::<i32>::new());
+        hosts.remove().expect("remove");
+    }
+
+    #[test]
+    fn a_link_carries_traffic_once_up_in_service_and_forwarding() {
+        // Shapes as iproute2 6.x prints them with `-j -d link show dev IF` (trimmed).
+        let port = |operstate: &str, qdisc: &str, state: &str| {
+            format!(r#"[{{"ifname":"h0","operstate":"{operstate}","qdisc":"{qdisc}","linkinfo":{{"info_kind":"veth","info_slave_kind":"bridge","info_slave_data":{{"state":"{state}","priority":32}}}}}}]"#)
+        };
+        let host = |operstate: &str, qdisc: &str| format!(r#"[{{"ifname":"eth0","operstate":"{operstate}","qdisc":"{qdisc}","linkinfo":{{"info_kind":"veth"}}}}]"#);
+        let read = |json: &str| link_not_ready(&serde_json::from_str::<Vec<LinkState>>(json).expect("parse").remove(0));
+        assert_eq!(read(&port("UP", "noqueue", "forwarding")), None);
+        assert_eq!(read(&host("UP", "noqueue")), None);
+        assert_eq!(read(&host("DOWN", "noop")).as_deref(), Some("operstate DOWN, qdisc noop"));
+        assert_eq!(read(&host("LOWERLAYERDOWN", "noqueue")).as_deref(), Some("operstate LOWERLAYERDOWN"));
+        assert_eq!(read(&port("UP", "noop", "forwarding")).as_deref(), Some("qdisc noop"));
+        assert_eq!(read(&port("UP", "noqueue", "disabled")).as_deref(), Some("bridge port disabled"));
+        assert_eq!(read(r#"[{"ifname":"eth0","operstate":"UP"}]"#).as_deref(), Some("qdisc none"));
+        assert_eq!(read(r#"[{"ifname":"h0","operstate":"UP","qdisc":"noqueue","linkinfo":{"info_slave_kind":"bridge"}}]"#).as_deref(), Some("bridge port unknown"));
+    }
+
+    #[test]
+    fn created_and_restored_links_are_in_service_and_a_missing_link_is_named() {
+        require_support();
+        let hosts = SimulatedHosts::create(&unique_tag("ready"), &names(&["a", "b"])).expect("create");
+        let ready = |hosts: &SimulatedHosts| {
+            [(hosts.switch_namespace(), "h0"), (hosts.switch_namespace(), "h1"), (hosts.namespace("a").unwrap(), "eth0"), (hosts.namespace("b").unwrap(), "eth0")]
+                .map(|(ns, interface)| link_not_ready(&link_state(ns, interface).expect("link state")))
+        };
+        assert_eq!(ready(&hosts), [None, None, None, None]);
+        hosts.set_link("b", false).expect("down");
+        let [_, port, _, far_end] = ready(&hosts);
+        assert!(port.as_deref().is_some_and(|s| s.contains("operstate DOWN")), "{port:?}");
+        assert!(far_end.as_deref().is_some_and(|s| s.contains("operstate DOWN")), "no carrier at the far end: {far_end:?}");
+        hosts.set_link("b", true).expect("up");
+        assert_eq!(ready(&hosts), [None, None, None, None]);
+        let missing = link_state(hosts.switch_namespace(), "h9").expect_err("no such link").to_string();
+        assert!(missing.contains("-j -d link show dev h9") && missing.contains("does not exist"), "{missing}");
         hosts.remove().expect("remove");
     }
 
