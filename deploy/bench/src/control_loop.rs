@@ -11,7 +11,9 @@
 //!    WorldTick fan-out (one 68 KiB publish, N receives, each taken by an agent's
 //!    `AgentProtocol`), the measurement fan-out (each robot's publisher to the robots that follow
 //!    it, its neighbours in the initial graph, validated), each agent's Kalman predict + update,
-//!    its FCBF QP, and its whole `AgentCore::finish_tick`.
+//!    its FCBF QP, and its whole `AgentCore::finish_tick`. They are timed right before and right
+//!    after each lockstep run and summarised together, so that the ceiling they predict is the
+//!    machine's around the run, not in one moment of it; the two computations are printed apart.
 //!
 //! An agent's CPU per tick is the CPU time of its loop, from its first tick to its exit
 //! (getrusage, `loop_cpu_ms` in its stats file), divided by the ticks.
@@ -200,12 +202,24 @@ pub struct PieceRow {
     pub mean_us: f64,
 }
 
+/// The timings of one piece of a tick, before they are summarised into a [`PieceRow`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PieceSamples {
+    pub robots: usize,
+    pub piece: &'static str,
+    pub scope: &'static str,
+    pub samples_us: Vec<f64>,
+}
+
 /// What `resmon bench loop` produced.
 #[derive(Debug, Clone)]
 pub struct LoopReport {
     pub table: String,
     pub rows: Vec<LoopRow>,
     pub pieces: Vec<PieceRow>,
+    /// Per team size, the computation per tick (µs) the pieces timed before and after its
+    /// lockstep run add up to.
+    pub computation_before_after: Vec<(usize, f64, f64)>,
     pub out_dir: PathBuf,
     /// loop.csv, loop_pieces.csv, loop_memory.csv, loop.png.
     pub files: Vec<PathBuf>,
@@ -252,6 +266,7 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     let latency = args.cpu_latency.hold()?;
     let mut rows = Vec::new();
     let mut pieces = Vec::new();
+    let mut computation_before_after = Vec::new();
     let hosts_team = args.hosts.as_deref().map(layout_team_size).transpose()?;
     let mut robots = robots;
     if let Some(n) = hosts_team.filter(|n| !robots.contains(n)) {
@@ -264,8 +279,12 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
     };
     for &n in &robots {
         let scenario = generated_scenario(n, ticks)?;
-        pieces.extend(time_pieces(&scenario, piece_iterations)?);
+        let before = time_piece_samples(&scenario, piece_iterations)?;
         rows.push(run_team(&scenario, Mode::Lockstep, &out_dir, &bin_dir, &single_host)?);
+        let after = time_piece_samples(&scenario, piece_iterations)?;
+        let computation = |burst: &[PieceSamples]| summarise(&[burst]).map(|rows| computation_parts(&rows, n).1);
+        computation_before_after.push((n, computation(&before)?, computation(&after)?));
+        pieces.extend(summarise(&[&before, &after])?);
     }
     let smallest = robots.iter().copied().min().unwrap_or(9);
     rows.push(run_team(&generated_scenario(smallest, realtime_ticks)?, Mode::Realtime, &out_dir, &bin_dir, &single_host)?);
@@ -300,9 +319,9 @@ pub fn run(args: &LoopBenchArgs) -> Result<LoopReport, BenchError> {
         std::env::var("OPENBLAS_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
         args.rt_priority.map_or("normal (SCHED_OTHER)".to_string(), |p| format!("world, agents and base station at SCHED_FIFO {p} (--rt-priority)"))
     ));
-    table.push_str(&render(&rows, &pieces));
+    table.push_str(&render(&rows, &pieces, &computation_before_after));
     table.push_str(&format!("\nfiles: {}\n", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")));
-    Ok(LoopReport { table, rows, pieces, out_dir, files })
+    Ok(LoopReport { table, rows, pieces, computation_before_after, out_dir, files })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -547,13 +566,30 @@ fn warmup_of(iterations: usize) -> usize {
     iterations / 10 + 2
 }
 
-fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> Result<PieceRow, BenchError> {
-    let p = Percentiles::of(samples_us).ok_or_else(|| BenchError::Missing(format!("no finite timings of {piece}")))?;
-    Ok(PieceRow { robots, piece, scope, p50_us: p.p50, p90_us: p.p90, mean_us: p.mean })
+fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> Result<PieceSamples, BenchError> {
+    Ok(PieceSamples { robots, piece, scope, samples_us: samples_us.to_vec() })
+}
+
+/// One row per piece of the first burst, over the samples of that piece in every burst.
+pub fn summarise(bursts: &[&[PieceSamples]]) -> Result<Vec<PieceRow>, BenchError> {
+    let Some(first) = bursts.first() else { return Ok(Vec::new()) };
+    first
+        .iter()
+        .map(|p| {
+            let samples: Vec<f64> = bursts.iter().flat_map(|b| b.iter().filter(|q| q.robots == p.robots && q.piece == p.piece)).flat_map(|q| q.samples_us.iter().copied()).collect();
+            let stats = Percentiles::of(&samples).ok_or_else(|| BenchError::Missing(format!("no finite timings of {}", p.piece)))?;
+            Ok(PieceRow { robots: p.robots, piece: p.piece, scope: p.scope, p50_us: stats.p50, p90_us: stats.p90, mean_us: stats.mean })
+        })
+        .collect()
+}
+
+/// Times every piece of a tick for `s`'s team, `iterations` times, and summarises them.
+pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, BenchError> {
+    summarise(&[&time_piece_samples(s, iterations)?])
 }
 
 /// Times every piece of a tick for `s`'s team, `iterations` times.
-pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, BenchError> {
+pub fn time_piece_samples(s: &Scenario, iterations: usize) -> Result<Vec<PieceSamples>, BenchError> {
     let n = s.robot_count();
     let poses = s.initial_poses();
     let mut out = Vec::new();
@@ -629,8 +665,7 @@ pub fn time_pieces(s: &Scenario, iterations: usize) -> Result<Vec<PieceRow>, Ben
     out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples)?);
     out.push(piece(n, "FCBF controller (QP)", "per agent", &qp_samples)?);
     out.push(piece(n, "agent finish_tick (KF + QP + Gramians/OHO)", "per agent", &tick_samples)?);
-    let rows = Percentiles::of(&rows_seen).ok_or_else(|| BenchError::Missing("no measurement rows".into()))?;
-    out.push(PieceRow { robots: n, piece: "measurement rows fused per agent (count)", scope: "per agent", p50_us: rows.p50, p90_us: rows.p90, mean_us: rows.mean });
+    out.push(piece(n, "measurement rows fused per agent (count)", "per agent", &rows_seen)?);
     Ok(out)
 }
 
@@ -764,7 +799,7 @@ pub fn predicted_ticks_per_s(pieces: &[PieceRow], n: usize, cores: usize) -> Opt
     Some(1e6 / (serial + agents / cores.min(n).max(1) as f64))
 }
 
-fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
+fn render(rows: &[LoopRow], pieces: &[PieceRow], computation_before_after: &[(usize, f64, f64)]) -> String {
     let mut out = String::from("Process set (world + N agents + base station + recorder):\n");
     let share = |r: &LoopRow| r.ceiling_ticks_per_s.map(|c| r.ticks_per_s / c);
     let target = |r: &LoopRow| match (r.mode, share(r)) {
@@ -831,15 +866,18 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow]) -> String {
     let mut ns: Vec<usize> = pieces.iter().map(|p| p.robots).collect();
     ns.dedup();
     for n in ns {
-        out.push_str(&format!("  N = {n}: {}\n", tick_breakdown(rows, pieces, n, cores)));
+        let mut line = tick_breakdown(rows, pieces, n, cores);
+        if let Some((_, before, after)) = computation_before_after.iter().find(|c| c.0 == n) {
+            line.push_str(&format!("; the pieces timed right before and after the run add up to {before:.0} and {after:.0} µs of computation per tick"));
+        }
+        out.push_str(&format!("  N = {n}: {line}\n"));
     }
     out
 }
 
-/// One line of "where a lockstep tick goes" for team size `n`: the timed computation, the
-/// agents' measured CPU beside it, and what the computation alone would allow. Pieces that
-/// could not be timed are named, never summed as NaN.
-fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize) -> String {
+/// The timed computation of one tick for team size `n`: its parts (largest first, in µs CPU per
+/// tick), their sum, and the parts that could not be timed (never summed as NaN).
+fn computation_parts(pieces: &[PieceRow], n: usize) -> (Vec<(&'static str, f64)>, f64, Vec<&'static str>) {
     let get = |name: &str| piece_mean(pieces, n, name);
     let (kf, qp, whole) = (get("Kalman").unwrap_or(0.0), get("FCBF").unwrap_or(0.0), get("agent finish_tick").unwrap_or(0.0));
     let nf = n as f64;
@@ -854,7 +892,17 @@ fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize)
     let mut parts: Vec<(&str, f64)> = candidates.iter().filter_map(|&(k, v)| v.map(|v| (k, v))).collect();
     let untimed: Vec<&str> = candidates.iter().filter(|(_, v)| v.is_none()).map(|(k, _)| *k).collect();
     parts.sort_by(|a, b| b.1.total_cmp(&a.1));
-    let computation: f64 = parts.iter().map(|(_, v)| v).sum();
+    let computation = parts.iter().map(|(_, v)| v).sum();
+    (parts, computation, untimed)
+}
+
+/// One line of "where a lockstep tick goes" for team size `n`: the timed computation, the
+/// agents' measured CPU beside it, and what the computation alone would allow. Pieces that
+/// could not be timed are named, never summed as NaN.
+fn tick_breakdown(rows: &[LoopRow], pieces: &[PieceRow], n: usize, cores: usize) -> String {
+    let (parts, computation, untimed) = computation_parts(pieces, n);
+    let whole = piece_mean(pieces, n, "agent finish_tick").unwrap_or(0.0);
+    let nf = n as f64;
     let mut line = format!(
         "computation {computation:.0} µs CPU per tick ({}{})",
         parts.iter().map(|(k, v)| format!("{k} {:.0}%", 100.0 * v / computation)).collect::<Vec<_>>().join(", "),
@@ -995,6 +1043,20 @@ mod tests {
             .collect();
         assert!((rows.mean_us - expected.iter().sum::<f64>() / 9.0).abs() < 1e-9);
         assert!(predicted_ticks_per_s(&pieces, 9, 2).is_some_and(|t| t.is_finite() && t > 0.0));
+    }
+
+    #[test]
+    fn bursts_are_summarised_over_all_their_samples_per_piece() {
+        let samples = |robots, piece, v: &[f64]| PieceSamples { robots, piece, scope: "per agent", samples_us: v.to_vec() };
+        let before = vec![samples(9, "agent finish_tick", &[10.0, 20.0]), samples(64, "agent finish_tick", &[50.0])];
+        let after = vec![samples(64, "agent finish_tick", &[70.0]), samples(9, "agent finish_tick", &[30.0, 40.0])];
+        let rows = summarise(&[&before, &after]).unwrap();
+        // One row per piece of the first burst, in its order; the other burst matched by team and name.
+        assert_eq!(rows.iter().map(|r| (r.robots, r.mean_us)).collect::<Vec<_>>(), vec![(9, 25.0), (64, 60.0)]);
+        assert_eq!(summarise(&[&before]).unwrap().iter().map(|r| r.mean_us).collect::<Vec<_>>(), vec![15.0, 50.0]);
+        assert_eq!(summarise(&[]).unwrap(), Vec::new());
+        let untimed = summarise(&[&[samples(9, "world sense + step", &[])]]).unwrap_err().to_string();
+        assert!(untimed.contains("no finite timings of world sense + step"), "{untimed}");
     }
 
     #[test]
