@@ -169,6 +169,11 @@ fn quick_loop_benchmark_produces_every_figure() {
     assert!(png_ok(&out.path().join("loop.png")));
     assert!(report.table.contains("Where a lockstep tick goes"), "{}", report.table);
     assert!(report.table.contains("of what its own CPU allows"), "the recorder's stats were read: {}", report.table);
+    // The pieces were timed on both sides of the one lockstep run, and both bursts are printed.
+    assert_eq!(report.computation_before_after.len(), 1, "{:?}", report.computation_before_after);
+    let (n, before, after) = report.computation_before_after[0];
+    assert!(n == 9 && before.is_finite() && before > 0.0 && after.is_finite() && after > 0.0, "{:?}", report.computation_before_after);
+    assert!(report.table.contains(&format!("add up to {before:.0} and {after:.0} µs of computation per tick")), "{}", report.table);
     assert!(report.table.contains("late ticks") && report.table.contains("realtime-hosts"), "{}", report.table);
     assert_eq!(csv.lines().count(), 5, "header and four runs: {csv}");
     assert_eq!(leftover_files(), Vec::<PathBuf>::new());
