@@ -566,8 +566,8 @@ fn warmup_of(iterations: usize) -> usize {
     iterations / 10 + 2
 }
 
-fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> Result<PieceSamples, BenchError> {
-    Ok(PieceSamples { robots, piece, scope, samples_us: samples_us.to_vec() })
+fn piece(robots: usize, piece: &'static str, scope: &'static str, samples_us: &[f64]) -> PieceSamples {
+    PieceSamples { robots, piece, scope, samples_us: samples_us.to_vec() }
 }
 
 /// One row per piece of the first burst, over the samples of that piece in every burst.
@@ -606,14 +606,14 @@ pub fn time_piece_samples(s: &Scenario, iterations: usize) -> Result<Vec<PieceSa
             filled.map(|_| micros(t.elapsed()))
         })
         .collect::<Result<Vec<f64>, _>>()?;
-    out.push(piece(n, "world sense + step", "per tick", &samples[warmup_of(iterations)..])?);
+    out.push(piece(n, "world sense + step", "per tick", &samples[warmup_of(iterations)..]));
 
     // One process holding every connection of the team (a run spreads them over N processes)
     // can hit iceoryx2's per-process limits at large N: then only this piece is missing.
     match time_fanouts(s, &mut tick, iterations) {
         Ok((tick_fanout, share_fanout)) => {
-            out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout)?);
-            out.push(piece(n, "measurement fan-out (to graph neighbours)", "per tick", &share_fanout)?);
+            out.push(piece(n, "WorldTick fan-out (1 → N, copied)", "per tick", &tick_fanout));
+            out.push(piece(n, "measurement fan-out (to graph neighbours)", "per tick", &share_fanout));
         }
         Err(e) => eprintln!("warning: N = {n}: the in-process fan-out pieces were not measured: {e}"),
     }
@@ -662,10 +662,10 @@ pub fn time_piece_samples(s: &Scenario, iterations: usize) -> Result<Vec<PieceSa
             }
         }
     }
-    out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples)?);
-    out.push(piece(n, "FCBF controller (QP)", "per agent", &qp_samples)?);
-    out.push(piece(n, "agent finish_tick (KF + QP + Gramians/OHO)", "per agent", &tick_samples)?);
-    out.push(piece(n, "measurement rows fused per agent (count)", "per agent", &rows_seen)?);
+    out.push(piece(n, "Kalman predict + update", "per agent", &kf_samples));
+    out.push(piece(n, "FCBF controller (QP)", "per agent", &qp_samples));
+    out.push(piece(n, "agent finish_tick (KF + QP + Gramians/OHO)", "per agent", &tick_samples));
+    out.push(piece(n, "measurement rows fused per agent (count)", "per agent", &rows_seen));
     Ok(out)
 }
 
