@@ -898,21 +898,23 @@ mod tests {
         require_support();
         let hosts = SimulatedHosts::create(&unique_tag("link"), &names(&["alpha", "beta"])).expect("create");
         let a = hosts.address("alpha").expect("alpha");
-        let connect_from_beta = |hosts: &SimulatedHosts, port: u16| {
+        let connect_from_beta = |hosts: &SimulatedHosts, port: u16, timeout: Duration| {
             let target = SocketAddr::from((a, port));
-            in_namespace(hosts.namespace("beta").expect("beta"), move || TcpStream::connect_timeout(&target, Duration::from_millis(500)).map(|_| ())).join().expect("beta thread")
+            in_namespace(hosts.namespace("beta").expect("beta"), move || TcpStream::connect_timeout(&target, timeout).map(|_| ())).join().expect("beta thread")
         };
+        // Up: at the first try (whether a link is in service when create and set_link return is
+        // checked directly by created_and_restored_links_are_in_service_and_a_missing_link_is_named).
+        // Down: a connection attempt times out.
+        let (up, down) = (Duration::from_secs(5), Duration::from_millis(500));
         let listener = in_namespace(hosts.namespace("alpha").expect("alpha"), move || TcpListener::bind((a, 7402)).expect("bind in alpha")).join().expect("alpha thread");
-        // At the first try, within 500 ms: a packet lost to a link not yet in service would be
-        // retransmitted only after 1 s.
-        let first = connect_from_beta(&hosts, 7402);
-        assert!(first.is_ok(), "up: beta reaches alpha at once: {first:?}");
+        let first = connect_from_beta(&hosts, 7402, up);
+        assert!(first.is_ok(), "up: beta reaches alpha: {first:?}");
         hosts.set_link("alpha", false).expect("down");
-        let cut = connect_from_beta(&hosts, 7402).expect_err("down: beta must not reach alpha");
+        let cut = connect_from_beta(&hosts, 7402, down).expect_err("down: beta must not reach alpha");
         assert!(matches!(cut.kind(), io::ErrorKind::TimedOut | io::ErrorKind::HostUnreachable), "{cut}");
         hosts.set_link("alpha", true).expect("up");
-        let again = connect_from_beta(&hosts, 7402);
-        assert!(again.is_ok(), "the link came back up, so beta reaches alpha at once: {again:?}");
+        let again = connect_from_beta(&hosts, 7402, up);
+        assert!(again.is_ok(), "the link came back up, so beta reaches alpha: {again:?}");
         drop(listener);
         assert!(hosts.set_link("delta", false).unwrap_err().to_string().contains("\"delta\" is not one of the simulated hosts"));
 
@@ -962,7 +964,16 @@ mod tests {
         };
         assert_eq!(ready(&hosts), [None, None, None, None]);
         hosts.set_link("b", false).expect("down");
-        let [_, port, _, far_end] = ready(&hosts);
+        // The far end's loss of carrier reaches its operstate asynchronously, like a link coming up.
+        let deadline = Instant::now() + LINK_READY_TIMEOUT;
+        let (port, far_end) = loop {
+            let [_, port, _, far_end] = ready(&hosts);
+            let down = |s: &Option<String>| s.as_deref().is_some_and(|s| s.contains("operstate DOWN"));
+            if (down(&port) && down(&far_end)) || Instant::now() > deadline {
+                break (port, far_end);
+            }
+            std::thread::sleep(LINK_READY_POLL);
+        };
         assert!(port.as_deref().is_some_and(|s| s.contains("operstate DOWN")), "{port:?}");
         assert!(far_end.as_deref().is_some_and(|s| s.contains("operstate DOWN")), "no carrier at the far end: {far_end:?}");
         hosts.set_link("b", true).expect("up");
