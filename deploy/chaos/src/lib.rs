@@ -443,16 +443,44 @@ pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
     Ok((outcomes, table))
 }
 
-/// Runs `resmon run` to its end; returns its failures (empty when it succeeded).
+/// Runs `resmon run` to its end; returns its failures (empty when it succeeded). A failure says
+/// what the run got to ([`run_progress`]): once CI is over, the run's directory is gone.
 fn finish_run(child: &mut RunChild, timeout: Duration) -> Vec<String> {
+    let started = Instant::now();
     match child.wait(timeout) {
         Ok((status, _, stderr)) if !status.success() => {
             let tail: Vec<&str> = stderr.lines().rev().take(3).collect();
-            vec![format!("resmon run exited with {status}: {}", tail.into_iter().rev().collect::<Vec<_>>().join(" | "))]
+            let tail = tail.into_iter().rev().collect::<Vec<_>>().join(" | ");
+            let killed = if started.elapsed() >= timeout { format!(" (killed on its {} s timeout)", timeout.as_secs_f64()) } else { String::new() };
+            let said = if tail.is_empty() { String::new() } else { format!(" {tail};") };
+            vec![format!("resmon run exited with {status}{killed}:{said} {}", run_progress(&child.out, PROGRESS_LOGS))]
         }
         Ok(_) => Vec::new(),
         Err(e) => vec![format!("resmon run: {e}")],
     }
+}
+
+/// How many logs' last lines a failed run's message carries.
+const PROGRESS_LOGS: usize = 4;
+
+/// What the run in `dir` got to: the world's ticks, and the last line of the `logs` logs that
+/// were written last (a run killed on its timeout prints nothing of its own).
+fn run_progress(dir: &Path, logs: usize) -> String {
+    let world = std::fs::read_to_string(data_path(dir, &format!("{}.jsonl", runtime::records::WORLD_PROCESS))).map_or(0, |t| t.lines().count());
+    let mut written: Vec<(std::time::SystemTime, String, String)> = std::fs::read_dir(dir.join(supervisor::supervisor::LOG_DIR))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let modified = e.metadata().and_then(|m| m.modified()).ok()?;
+            let text = std::fs::read_to_string(e.path()).ok()?;
+            let last = text.lines().rev().find(|l| !l.trim().is_empty())?.trim().to_string();
+            Some((modified, e.file_name().to_string_lossy().into_owned(), last))
+        })
+        .collect();
+    written.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
+    let lines: Vec<String> = written.into_iter().take(logs).map(|(_, name, last)| format!("{name}: {last}")).collect();
+    format!("the world had published {world} ticks; last written logs: {}", if lines.is_empty() { "none".to_string() } else { lines.join(" | ") })
 }
 
 fn read_summary(dir: &Path) -> Result<Summary, String> {
@@ -966,6 +994,26 @@ pub fn back_in_loop_line(outcomes: &[RunOutcome]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_run_says_how_far_its_world_got_and_what_its_newest_logs_said_last() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(run_progress(dir.path(), 2), "the world had published 0 ticks; last written logs: none");
+        std::fs::create_dir_all(dir.path().join("data")).unwrap();
+        std::fs::write(data_path(dir.path(), "world.jsonl"), "{}\n{}\n{}\n").unwrap();
+        let logs = dir.path().join(supervisor::supervisor::LOG_DIR);
+        std::fs::create_dir_all(&logs).unwrap();
+        let epoch = std::time::SystemTime::UNIX_EPOCH;
+        for (name, text, age_s) in [("old.log", "started\nold news\n", 30), ("agent-3.log", "tick 10\nwaiting for tick 174\n\n", 10), ("world.log", "published tick 173", 20)] {
+            let path = logs.join(name);
+            std::fs::write(&path, text).unwrap();
+            std::fs::File::options().write(true).open(&path).unwrap().set_modified(epoch + Duration::from_secs(1_000 - age_s)).unwrap();
+        }
+        assert_eq!(
+            run_progress(dir.path(), 2),
+            "the world had published 3 ticks; last written logs: agent-3.log: waiting for tick 174 | world.log: published tick 173"
+        );
+    }
 
     pub(crate) fn reference() -> Reference {
         let s = team_model::embedded::load_scenario(None).unwrap();

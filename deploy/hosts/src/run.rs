@@ -168,7 +168,7 @@ pub fn run_host(args: &HostArgs) -> Result<String, HostsError> {
         return Err(RunError::Interrupted.into());
     }
     check_host_report(&report, &tunnel_name)?;
-    Ok(format!("resmon host {}: {} finished; logs in {}", args.name, own.join(", "), run_dir.join("logs").display()))
+    Ok(format!("resmon host {}: {} finished; logs in {}", args.name, own.join(", "), run_dir.join(supervisor::supervisor::LOG_DIR).display()))
 }
 
 /// The tunnel's working directory: its zenoh and iceoryx2 configurations.
@@ -239,7 +239,7 @@ pub fn run_simulated(args: &RunArgs, layout_path: &Path) -> Result<(Summary, Pat
 
     let run_dir = prepare_run_dir(args.out.as_deref(), true)?;
     let scenario_path = write_scenario(&run_dir, &scenario)?;
-    let logs = run_dir.join("logs");
+    let logs = run_dir.join(supervisor::supervisor::LOG_DIR);
     std::fs::create_dir_all(&logs).map_err(|source| RunError::Io { what: format!("cannot create {}", logs.display()), source })?;
     install_signal_handlers()?;
     let latency = args.cpu_latency.hold()?;

@@ -43,6 +43,9 @@ use crate::launch::{
     LaunchError, ProcessSpec, RestartPolicy, SupervisorSettings, validate_process_name,
 };
 
+/// The folder of a run directory holding each process's `<name>.log`.
+pub const LOG_DIR: &str = "logs";
+
 /// Environment variable naming the file a child creates when it is ready.
 pub const READY_FILE_ENV: &str = "RESMON_READY_FILE";
 /// Environment variable naming the file a child touches to show it is alive.
@@ -646,7 +649,7 @@ impl Supervisor {
         if specs.is_empty() {
             return Err(SupervisorError::NoProcesses);
         }
-        let logs = options.run_dir.join("logs");
+        let logs = options.run_dir.join(LOG_DIR);
         let run = options.run_dir.join("run");
         for dir in [&logs, &run] {
             fs::create_dir_all(dir).map_err(|source| SupervisorError::Io {
