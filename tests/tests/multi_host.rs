@@ -31,7 +31,7 @@ fn the_paper_run_across_three_hosts_matches_the_single_host_run() {
     assert!(status.success(), "single-host run failed:\n{stdout}\n{stderr}");
     let pid = spread.pid();
     let (status, stdout, stderr) = spread.wait(Duration::from_secs(1200)).expect("output");
-    let log = |name: &str| std::fs::read_to_string(hosts.join("logs").join(name)).unwrap_or_default();
+    let log = |name: &str| std::fs::read_to_string(hosts.join(supervisor::supervisor::LOG_DIR).join(name)).unwrap_or_default();
     assert!(status.success(), "multi-host run failed:\n{stdout}\n{stderr}\nhost base:\n{}\nhost team-a:\n{}", log("host-base.log"), log("host-team-a.log"));
     assert!(stdout.contains("team OHO at the end: yes"), "{stdout}");
 

@@ -135,7 +135,7 @@ fn processes_start_in_order_each_after_the_previous_is_ready() {
 
     for name in ["a", "b", "c"] {
         let log =
-            std::fs::read_to_string(dir.path().join("logs").join(format!("{name}.log"))).unwrap();
+            std::fs::read_to_string(dir.path().join(supervisor::supervisor::LOG_DIR).join(format!("{name}.log"))).unwrap();
         assert!(
             log.contains(&format!("out-{name}")),
             "stdout in {name}.log: {log}"
