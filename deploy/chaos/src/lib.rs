@@ -466,7 +466,7 @@ const PROGRESS_LOGS: usize = 4;
 /// What the run in `dir` got to: the world's ticks, and the last line of the `logs` logs that
 /// were written last (a run killed on its timeout prints nothing of its own).
 fn run_progress(dir: &Path, logs: usize) -> String {
-    let world = std::fs::read_to_string(data_path(dir, &format!("{}.jsonl", runtime::records::WORLD_PROCESS))).map_or(0, |t| t.lines().count());
+    let world = std::fs::read_to_string(data_path(dir, "world.jsonl")).map_or(0, |t| t.lines().count());
     let mut written: Vec<(std::time::SystemTime, String, String)> = std::fs::read_dir(dir.join(supervisor::supervisor::LOG_DIR))
         .into_iter()
         .flatten()
