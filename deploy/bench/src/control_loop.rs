@@ -117,6 +117,8 @@ pub struct Memory {
     /// The largest of the agents.
     pub agent_rss_kib: u64,
     pub base_rss_kib: u64,
+    /// Most /dev/shm files the run held at once (ports, connections, segments).
+    pub shm_files: u64,
     /// Largest sum of the run's /dev/shm file sizes seen while it ran.
     pub shm_bytes: u64,
     /// Largest sum of their allocated (touched) bytes.
@@ -381,6 +383,7 @@ pub fn generated_scenario(n: usize, ticks: u64) -> Result<Scenario, BenchError> 
 /// What the sampler thread saw during a run.
 #[derive(Debug, Clone, Copy, Default)]
 struct Sampled {
+    shm_files: u64,
     shm_bytes: u64,
     shm_allocated_bytes: u64,
 }
@@ -400,9 +403,10 @@ impl Sampler {
             let mut s = Sampled::default();
             while !stop_flag.load(Ordering::Relaxed) {
                 let scan = Instant::now();
-                let (size, allocated) = sys::shared_memory_of(Path::new("/dev/shm"), &file_prefix);
-                s.shm_bytes = s.shm_bytes.max(size);
-                s.shm_allocated_bytes = s.shm_allocated_bytes.max(allocated);
+                let m = sys::shared_memory_of(Path::new("/dev/shm"), &file_prefix);
+                s.shm_files = s.shm_files.max(m.files);
+                s.shm_bytes = s.shm_bytes.max(m.bytes);
+                s.shm_allocated_bytes = s.shm_allocated_bytes.max(m.allocated_bytes);
                 sleep_unless_stopped(&stop_flag, SAMPLE_PERIOD.max(scan.elapsed() * SAMPLE_DUTY_INVERSE));
             }
             s
@@ -548,6 +552,7 @@ fn run_team(scenario: &Scenario, mode: Mode, out_dir: &Path, bin_dir: &Path, pla
             world_rss_kib: world.max_rss_kib,
             agent_rss_kib: agents.iter().map(|a| a.max_rss_kib).max().unwrap_or(0),
             base_rss_kib: base.max_rss_kib,
+            shm_files: sampled.shm_files,
             shm_bytes: sampled.shm_bytes,
             shm_allocated_bytes: sampled.shm_allocated_bytes,
         },
@@ -776,11 +781,11 @@ fn pieces_csv(pieces: &[PieceRow]) -> String {
 }
 
 fn memory_csv(rows: &[LoopRow]) -> String {
-    let mut s = String::from("robots,mode,world_rss_kib,agent_rss_kib_max,base_rss_kib,shm_bytes,shm_allocated_bytes\n");
+    let mut s = String::from("robots,mode,world_rss_kib,agent_rss_kib_max,base_rss_kib,shm_files,shm_bytes,shm_allocated_bytes\n");
     // Across hosts the shared memory is in the hosts' namespaces, not sampled.
     for r in rows.iter().filter(|r| !r.mode.ends_with("-hosts")) {
         let m = &r.memory;
-        s.push_str(&format!("{},{},{},{},{},{},{}\n", r.robots, r.mode, m.world_rss_kib, m.agent_rss_kib, m.base_rss_kib, m.shm_bytes, m.shm_allocated_bytes));
+        s.push_str(&format!("{},{},{},{},{},{},{},{}\n", r.robots, r.mode, m.world_rss_kib, m.agent_rss_kib, m.base_rss_kib, m.shm_files, m.shm_bytes, m.shm_allocated_bytes));
     }
     s
 }
@@ -849,13 +854,14 @@ fn render(rows: &[LoopRow], pieces: &[PieceRow], computation_before_after: &[(us
                 kib(m.world_rss_kib),
                 kib(m.agent_rss_kib),
                 kib(m.base_rss_kib),
+                m.shm_files.to_string(),
                 human_bytes(m.shm_bytes as f64),
                 human_bytes(m.shm_allocated_bytes as f64),
                 format!("agent < 30 MiB: {agent_ok}{shm_target}"),
             ]
         })
         .collect();
-    out.push_str(&text_table(&["N", "mode", "world RSS", "agent RSS (max)", "base RSS", "shm size", "shm touched", "target"], &body));
+    out.push_str(&text_table(&["N", "mode", "world RSS", "agent RSS (max)", "base RSS", "shm files", "shm size", "shm touched", "target"], &body));
 
     out.push_str("\nPieces of one tick, timed in this process (µs; the last line counts rows):\n");
     let body: Vec<Vec<String>> = pieces.iter().map(|p| vec![p.robots.to_string(), p.piece.into(), p.scope.into(), format!("{:.1}", p.p50_us), format!("{:.1}", p.p90_us), format!("{:.1}", p.mean_us)]).collect();

@@ -100,26 +100,33 @@ pub fn kernel_release() -> String {
     std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|s| s.trim().to_string()).unwrap_or_else(|_| "unknown".into())
 }
 
-/// Shared memory of the files in `dir` whose names start with `file_prefix`: (sum of file sizes,
-/// sum of allocated bytes). iceoryx2 sizes its segments for the worst case; allocated bytes are
-/// the pages actually touched.
-pub fn shared_memory_of(dir: &Path, file_prefix: &str) -> (u64, u64) {
+/// The files in `dir` whose names start with `file_prefix`. iceoryx2 sizes its segments for the
+/// worst case; allocated bytes are the pages actually touched. Each port, connection and segment
+/// of a service is a file of its own, so the count says how many a team's services hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SharedMemory {
+    pub files: u64,
+    pub bytes: u64,
+    pub allocated_bytes: u64,
+}
+
+pub fn shared_memory_of(dir: &Path, file_prefix: &str) -> SharedMemory {
     use std::os::unix::fs::MetadataExt;
-    let Ok(entries) = std::fs::read_dir(dir) else { return (0, 0) };
-    let mut size = 0;
-    let mut allocated = 0;
+    let mut total = SharedMemory::default();
+    let Ok(entries) = std::fs::read_dir(dir) else { return total };
     for e in entries.flatten() {
         if !e.file_name().to_string_lossy().starts_with(file_prefix) {
             continue;
         }
         if let Ok(m) = e.metadata() {
             if m.is_file() {
-                size += m.len();
-                allocated += m.blocks() * 512;
+                total.files += 1;
+                total.bytes += m.len();
+                total.allocated_bytes += m.blocks() * 512;
             }
         }
     }
-    (size, allocated)
+    total
 }
 
 #[cfg(test)]
@@ -147,8 +154,8 @@ mod tests {
         std::fs::write(dir.path().join("rsm.x.a"), vec![1u8; 5000]).unwrap();
         std::fs::write(dir.path().join("rsm.x.b"), vec![1u8; 3000]).unwrap();
         std::fs::write(dir.path().join("rsm.y.a"), vec![1u8; 100]).unwrap();
-        let (size, allocated) = shared_memory_of(dir.path(), "rsm.x.");
-        assert_eq!(size, 8000);
-        assert!(allocated >= 8000);
+        let m = shared_memory_of(dir.path(), "rsm.x.");
+        assert_eq!((m.files, m.bytes), (2, 8000));
+        assert!(m.allocated_bytes >= 8000);
     }
 }

@@ -138,7 +138,7 @@ fn quick_loop_benchmark_produces_every_figure() {
             continue; // their shared memory is in the hosts' namespaces
         }
         let m = &r.memory;
-        assert!(m.world_rss_kib > 0 && m.agent_rss_kib > 0 && m.base_rss_kib > 0 && m.shm_bytes > 0, "{r:?}");
+        assert!(m.world_rss_kib > 0 && m.agent_rss_kib > 0 && m.base_rss_kib > 0 && m.shm_bytes > 0 && m.shm_files > 0, "{r:?}");
         assert!(m.shm_allocated_bytes > 0, "{r:?}");
     }
     // Seven figures per team size: world, two fan-outs, KF, QP, finish_tick, row count.
