@@ -101,8 +101,9 @@ pub fn kernel_release() -> String {
 }
 
 /// The files in `dir` whose names start with `file_prefix`. iceoryx2 sizes its segments for the
-/// worst case; allocated bytes are the pages actually touched. Each port, connection and segment
-/// of a service is a file of its own, so the count says how many a team's services hold.
+/// worst case; allocated bytes are the pages actually touched. Each service's dynamic config,
+/// each publisher's data segment, each publisher–subscriber connection and each event's
+/// management segment is a file of its own, so the count says how many the team's services hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SharedMemory {
     pub files: u64,
