@@ -117,7 +117,7 @@ pub struct Memory {
     /// The largest of the agents.
     pub agent_rss_kib: u64,
     pub base_rss_kib: u64,
-    /// Most /dev/shm files the run held at once (ports, connections, segments).
+    /// Most /dev/shm files the run held at once (see [`sys::SharedMemory`]).
     pub shm_files: u64,
     /// Largest sum of the run's /dev/shm file sizes seen while it ran.
     pub shm_bytes: u64,

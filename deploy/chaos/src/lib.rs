@@ -446,12 +446,11 @@ pub fn run(args: &ChaosArgs) -> Result<(Vec<RunOutcome>, String), ChaosError> {
 /// Runs `resmon run` to its end; returns its failures (empty when it succeeded). A failure says
 /// what the run got to ([`run_progress`]): once CI is over, the run's directory is gone.
 fn finish_run(child: &mut RunChild, timeout: Duration) -> Vec<String> {
-    let started = Instant::now();
     match child.wait(timeout) {
         Ok((status, _, stderr)) if !status.success() => {
             let tail: Vec<&str> = stderr.lines().rev().take(3).collect();
             let tail = tail.into_iter().rev().collect::<Vec<_>>().join(" | ");
-            let killed = if started.elapsed() >= timeout { format!(" (killed on its {} s timeout)", timeout.as_secs_f64()) } else { String::new() };
+            let killed = if child.killed_on_timeout() { format!(" (killed on its {} s timeout)", timeout.as_secs_f64()) } else { String::new() };
             let said = if tail.is_empty() { String::new() } else { format!(" {tail};") };
             vec![format!("resmon run exited with {status}{killed}:{said} {}", run_progress(&child.out, PROGRESS_LOGS))]
         }

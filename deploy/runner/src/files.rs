@@ -40,6 +40,7 @@ pub struct RunChild {
     child: Option<Child>,
     pub prefix: String,
     pub out: PathBuf,
+    killed_on_timeout: bool,
 }
 
 impl RunChild {
@@ -49,7 +50,7 @@ impl RunChild {
         cmd.arg("run").args(args).arg("--out").arg(out).arg("--prefix").arg(prefix).arg("--quiet");
         cmd.env("OPENBLAS_NUM_THREADS", "1").envs(env.iter().copied()).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
         let child = cmd.spawn()?;
-        Ok(Self { child: Some(child), prefix: prefix.to_string(), out: out.to_path_buf() })
+        Ok(Self { child: Some(child), prefix: prefix.to_string(), out: out.to_path_buf(), killed_on_timeout: false })
     }
 
     pub fn pid(&self) -> u32 {
@@ -61,6 +62,11 @@ impl RunChild {
         self.child.as_mut().is_none_or(|c| matches!(c.try_wait(), Ok(Some(_))))
     }
 
+    /// Whether [`RunChild::wait`] had to kill the run on its timeout.
+    pub fn killed_on_timeout(&self) -> bool {
+        self.killed_on_timeout
+    }
+
     /// Waits for the run to end (killing its group after `timeout`); returns status, stdout,
     /// stderr.
     pub fn wait(&mut self, timeout: Duration) -> std::io::Result<(ExitStatus, String, String)> {
@@ -69,6 +75,7 @@ impl RunChild {
         while !matches!(child.try_wait(), Ok(Some(_))) {
             if Instant::now() >= deadline {
                 kill_group(child.id());
+                self.killed_on_timeout = true;
                 break;
             }
             std::thread::sleep(Duration::from_millis(20));
@@ -90,5 +97,32 @@ impl Drop for RunChild {
             let _ = child.wait();
         }
         remove_run_files(&self.prefix);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// A stand-in for `resmon` that ignores its arguments and runs `body`.
+    fn fake_resmon(dir: &Path, name: &str, body: &str) -> PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, format!("#!/bin/sh\n{body}\n")).unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_run_killed_on_its_timeout_says_so_and_one_that_ends_by_itself_does_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let (hangs, fails) = (fake_resmon(dir.path(), "hangs", "sleep 30"), fake_resmon(dir.path(), "fails", "exit 3"));
+        let mut child = RunChild::start(&hangs, dir.path(), "rsm_test_timeout", &[], &[]).unwrap();
+        let (status, _, _) = child.wait(Duration::from_millis(200)).unwrap();
+        assert!(!status.success() && child.killed_on_timeout(), "{status}");
+        let mut child = RunChild::start(&fails, dir.path(), "rsm_test_exit", &[], &[]).unwrap();
+        let (status, _, _) = child.wait(Duration::from_secs(30)).unwrap();
+        assert_eq!(status.code(), Some(3));
+        assert!(!child.killed_on_timeout());
     }
 }
